@@ -1,0 +1,1 @@
+"""windback ground station: flies a multirotor offboard over MAVLink on round trips through wind."""
