@@ -59,6 +59,9 @@ class FlightStatus:
     warnings: tuple[str, ...] = ()  # safety warnings raised by the ground station
     statustexts: tuple[str, ...] = ()  # most recent STATUSTEXT lines from the vehicle, oldest first
     abort_reason: str | None = None
+    # Optional extras for displays (added after the fixed fields; None = not given).
+    max_tracking_error_m: float | None = None  # safety limit on |p - p_ref|; the dashboard colours the error against it
+    run_dir: str | None = None  # where this flight's files are being written
 
     def phase_window(self, phase: str) -> tuple[float, float] | None:
         """Start and end time (s, vehicle time) of ``phase``, or None if not planned."""
