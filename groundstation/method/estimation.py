@@ -1,0 +1,392 @@
+"""Disturbance estimation: first-order low-pass filters, the paper's force estimate (eq. 7),
+its return-leg combination with the recorded map (eq. 10), and the thrust the estimate needs.
+
+All classes are pure state machines updated once per control tick (50 Hz in windback): state
+in, state out, no clock. Vectors are ``numpy`` arrays of 3 floats; frames are in the names
+(NED world, FRD body). See docs/control.md for the derivations and the chosen defaults.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from groundstation.method.frames import quat_to_rotmat
+
+__all__ = [
+    "EstimationError",
+    "DEFAULT_DT_S",
+    "DEFAULT_FORCE_CUTOFF_HZ",
+    "DEFAULT_TORQUE_CUTOFF_HZ",
+    "DEFAULT_RESIDUAL_CUTOFF_HZ",
+    "DEFAULT_MOTOR_TIME_CONSTANT_S",
+    "GRAVITY_M_S2",
+    "lowpass_alpha",
+    "LowPassFilter",
+    "MotorThrustModel",
+    "thrust_from_normalized",
+    "collective_thrust_from_actuators",
+    "raw_disturbance_force",
+    "ForceEstimator",
+    "ReturnForceEstimator",
+    "TorqueFilter",
+]
+
+#: Control period of the ground station, s (50 Hz, the paper's command rate, section IV.A).
+DEFAULT_DT_S = 0.02
+
+#: Cut-off of the eq. (7) force low-pass, Hz. Time constant 1/(2 pi fc) = 80 ms: 2.5x the
+#: horizontal position loop's crossover (0.78 Hz), white noise down by 2.8x at 50 Hz sampling,
+#: and with the plain commanded thrust the thrust-lag loop keeps a damping of 0.9
+#: (docs/control.md, "Force estimate").
+DEFAULT_FORCE_CUTOFF_HZ = 2.0
+
+#: Cut-off of the low-pass on the onboard disturbance-torque estimate (TAU_D), Hz. Equal to the
+#: force cut-off so that the force and torque stored in one map row have the same lag, i.e.
+#: describe the same place.
+DEFAULT_TORQUE_CUTOFF_HZ = 2.0
+
+#: Cut-off of the eq. (10) residual low-pass (live estimate minus recorded force), Hz. The
+#: residual should carry only what changes slowly (map bias, a flow that drifted, the drag of
+#: the faster return); 0.5 Hz (tau 0.32 s) converges within a 2.5 m return at 1 m/s, with a
+#: noise bandwidth 4x below the force filter's.
+DEFAULT_RESIDUAL_CUTOFF_HZ = 0.5
+
+#: First-order motor time constant assumed when the vehicle does not report one, s
+#: (brief/REFERENCES: about 25 ms for a vehicle of this size; RotorS Crazyflie 12.5 ms up,
+#: 25 ms down).
+DEFAULT_MOTOR_TIME_CONSTANT_S = 0.025
+
+#: Gravity, m/s^2, along +z NED.
+GRAVITY_M_S2 = 9.81
+
+_E_Z = np.array([0.0, 0.0, 1.0])
+
+
+class EstimationError(ValueError):
+    """An estimator got an invalid parameter or a non-finite input; the message names which."""
+
+
+def _vec3(value: Sequence[float], origin: str, name: str) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    if v.shape != (3,):
+        raise EstimationError(f"{origin}: {name} must have 3 components, got shape {v.shape}")
+    if not np.isfinite(v).all():
+        raise EstimationError(f"{origin}: {name} is not finite: {v.tolist()}")
+    return v
+
+
+def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Gain of the discrete first-order low-pass, ``alpha = 1 - exp(-2 pi fc dt)``.
+
+    This is the exact zero-order-hold discretisation of ``tau dy/dt = x - y`` with
+    ``tau = 1 / (2 pi fc)``: if the input is constant over each period, the discrete output
+    equals the continuous one at every sample time. ``cutoff_hz = inf`` gives ``alpha = 1``
+    (no filtering).
+    """
+    if not (dt_s > 0.0 and math.isfinite(dt_s)):
+        raise EstimationError(f"lowpass_alpha(): dt_s must be a positive number, got {dt_s}")
+    if not cutoff_hz > 0.0:
+        raise EstimationError(f"lowpass_alpha(): cutoff_hz must be > 0 (or inf), got {cutoff_hz}")
+    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+
+
+class LowPassFilter:
+    """First-order low-pass, exact zero-order-hold discretisation.
+
+    ``y[k] = y[k-1] + alpha (x[k] - y[k-1])``, ``alpha = 1 - exp(-2 pi fc dt)``, time constant
+    ``tau = 1 / (2 pi fc)``. From ``y = 0``, a unit step applied at ``t = 0`` gives, after the
+    ``k``-th update (``t = k dt``), ``y = 1 - exp(-t / tau)`` exactly.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        -3 dB cut-off of the continuous prototype, Hz (``inf``: pass-through).
+    dt_s : float
+        Update period, s (the caller's fixed rate; 0.02 s in the 50 Hz loop).
+    initial : scalar or array, optional
+        Initial state. ``None``: the first update returns its input (no start-up transient
+        from zero).
+    """
+
+    __slots__ = ("cutoff_hz", "dt_s", "alpha", "_y")
+
+    def __init__(self, cutoff_hz: float, dt_s: float, initial=None):
+        self.cutoff_hz = float(cutoff_hz)
+        self.dt_s = float(dt_s)
+        self.alpha = lowpass_alpha(self.cutoff_hz, self.dt_s)
+        self._y = None if initial is None else np.array(initial, dtype=float)
+
+    @property
+    def time_constant_s(self) -> float:
+        """``1 / (2 pi fc)``, s."""
+        return 1.0 / (2.0 * math.pi * self.cutoff_hz)
+
+    @property
+    def value(self):
+        """Current output (a copy), or ``None`` before the first update without an initial."""
+        return None if self._y is None else self._y.copy()
+
+    @property
+    def initialized(self) -> bool:
+        return self._y is not None
+
+    def reset(self, x=None) -> None:
+        """Set the state to ``x`` (``None``: uninitialised, the next input is taken as is)."""
+        self._y = None if x is None else np.array(x, dtype=float)
+
+    def update(self, x):
+        """Filter one sample; returns the new output (a copy)."""
+        x = np.asarray(x, dtype=float)
+        if self._y is None:
+            self._y = x.copy()
+        else:
+            self._y += self.alpha * (x - self._y)
+        return self._y.copy()
+
+
+class MotorThrustModel:
+    """Collective thrust the motors actually produce, from the thrust commanded, first order.
+
+    A commanded thrust ``C`` held over one period ``dt`` moves the motors' thrust as
+    ``T(t + dt) = T(t) + (1 - exp(-dt / tau_m)) (C - T(t))`` (exact for a first-order motor).
+    Call :meth:`advance` once per tick with the command just sent; :attr:`thrust_n` is then the
+    thrust at the next tick's measurement, the one eq. (7) needs with that tick's IMU sample.
+
+    Parameters
+    ----------
+    time_constant_s : float
+        Motor time constant tau_m, s (``0``: no lag, the command is the thrust).
+    dt_s : float
+        Tick period, s.
+    initial_thrust_n : float
+        Thrust at the start (0 on the ground, motors off).
+    """
+
+    def __init__(self, time_constant_s: float = DEFAULT_MOTOR_TIME_CONSTANT_S,
+                 dt_s: float = DEFAULT_DT_S, initial_thrust_n: float = 0.0):
+        if not (time_constant_s >= 0.0 and math.isfinite(time_constant_s)):
+            raise EstimationError(f"MotorThrustModel(): time_constant_s must be >= 0, got {time_constant_s}")
+        if not (dt_s > 0.0 and math.isfinite(dt_s)):
+            raise EstimationError(f"MotorThrustModel(): dt_s must be > 0, got {dt_s}")
+        self.time_constant_s = float(time_constant_s)
+        self.dt_s = float(dt_s)
+        self.alpha = 1.0 if time_constant_s == 0.0 else 1.0 - math.exp(-dt_s / time_constant_s)
+        self.thrust_n = float(initial_thrust_n)
+
+    def reset(self, thrust_n: float = 0.0) -> None:
+        self.thrust_n = float(thrust_n)
+
+    def advance(self, thrust_cmd_n: float) -> float:
+        """Apply the command held over the next period; returns the thrust at its end, N."""
+        if not math.isfinite(thrust_cmd_n):
+            raise EstimationError(f"MotorThrustModel.advance(): thrust_cmd_n is not finite ({thrust_cmd_n})")
+        self.thrust_n += self.alpha * (float(thrust_cmd_n) - self.thrust_n)
+        return self.thrust_n
+
+
+def thrust_from_normalized(thrust_norm: float, max_thrust_total_n: float) -> float:
+    """Collective thrust in N from the normalized 0..1 thrust of SET_ATTITUDE_TARGET."""
+    return float(thrust_norm) * float(max_thrust_total_n)
+
+
+def collective_thrust_from_actuators(actuator_norm: Sequence[float], max_thrust_total_n: float) -> float:
+    """Collective thrust in N from ACTUATOR_OUTPUT_STATUS outputs.
+
+    Each output is taken as the motor's thrust as a fraction (0..1) of its maximum (windback's
+    SITL convention; a real autopilot reports a motor command whose thrust curve must be known
+    first). With ``n`` motors of equal maximum ``max_thrust_total_n / n``:
+    ``thrust_n = sum(actuator_norm) * max_thrust_total_n / n``.
+    """
+    n = len(actuator_norm)
+    if n == 0:
+        raise EstimationError("collective_thrust_from_actuators(): no actuator outputs")
+    return float(sum(float(a) for a in actuator_norm)) * float(max_thrust_total_n) / n
+
+
+def raw_disturbance_force(mass_kg: float, specific_force_frd_m_s2: Sequence[float],
+                          q_wxyz: Sequence[float], thrust_n: float) -> np.ndarray:
+    """Unfiltered disturbance force, NED, N: the paper's eq. (7) without the filter.
+
+    Newton in NED with the thrust ``T`` along body -z: ``m a = -T R e_z + m g e_z + f_d``. The
+    accelerometer measures the specific force ``a_meas = R^T (a - g e_z)`` (FRD; ``-g e_z`` at
+    rest). Eliminating ``a``::
+
+        f_d = m R a_meas + T R e_z
+
+    (the paper's ``m R alpha - c_sum 3^B`` with its z-up body axis ``3^B`` = our ``-e_z``).
+    On the ground the normal force shows up as ``f_d = -m g e_z``.
+    """
+    R = quat_to_rotmat(q_wxyz)
+    a = np.asarray(specific_force_frd_m_s2, dtype=float)
+    return mass_kg * (R @ a) + float(thrust_n) * R[:, 2]
+
+
+class ForceEstimator:
+    """The paper's eq. (7): ``f_d_hat = LPF(m R a_meas + T R e_z)``, NED, N.
+
+    Parameters
+    ----------
+    mass_kg : float
+        Vehicle mass the estimate assumes (mission ``vehicle.mass_kg``).
+    cutoff_hz : float
+        Low-pass cut-off, Hz (default :data:`DEFAULT_FORCE_CUTOFF_HZ`).
+    dt_s : float
+        Update period, s (one control tick).
+
+    Notes
+    -----
+    ``thrust_n`` must be the collective thrust at the IMU sample's time. Feed
+    :attr:`MotorThrustModel.thrust_n` (the commanded thrust through the motor lag, the
+    recommended source) or :func:`collective_thrust_from_actuators`. While on the ground the
+    estimate reads the normal force; :meth:`reset` it (to zero) at lift-off.
+    """
+
+    def __init__(self, mass_kg: float, cutoff_hz: float = DEFAULT_FORCE_CUTOFF_HZ,
+                 dt_s: float = DEFAULT_DT_S, initial_force_ned_n: Sequence[float] | None = (0.0, 0.0, 0.0)):
+        if not (mass_kg > 0.0 and math.isfinite(mass_kg)):
+            raise EstimationError(f"ForceEstimator(): mass_kg must be > 0, got {mass_kg}")
+        self.mass_kg = float(mass_kg)
+        self._filter = LowPassFilter(cutoff_hz, dt_s, initial_force_ned_n)
+        self._raw = np.zeros(3)
+
+    @property
+    def cutoff_hz(self) -> float:
+        return self._filter.cutoff_hz
+
+    @property
+    def raw(self) -> np.ndarray:
+        """Last unfiltered eq. (7) estimate, NED, N (a copy; zeros before the first update)."""
+        return self._raw.copy()
+
+    @property
+    def value(self) -> np.ndarray:
+        """Last filtered estimate, NED, N (zeros before the first update)."""
+        v = self._filter.value
+        return np.zeros(3) if v is None else v
+
+    def reset(self, force_ned_n: Sequence[float] | None = (0.0, 0.0, 0.0)) -> None:
+        """Restart the filter from ``force_ned_n`` (``None``: from the next raw value)."""
+        self._filter.reset(force_ned_n)
+
+    def update(self, specific_force_frd_m_s2: Sequence[float], q_wxyz: Sequence[float],
+               thrust_n: float) -> np.ndarray:
+        """One tick: accelerometer specific force (FRD, m/s^2, e.g. HIGHRES_IMU x/y/zacc),
+        attitude ``[w, x, y, z]`` at the same instant, collective thrust (N, >= 0) -> the
+        filtered disturbance force, NED, N."""
+        a = _vec3(specific_force_frd_m_s2, "ForceEstimator.update()", "specific_force_frd_m_s2")
+        if not math.isfinite(thrust_n):
+            raise EstimationError(f"ForceEstimator.update(): thrust_n is not finite ({thrust_n})")
+        self._raw = raw_disturbance_force(self.mass_kg, a, q_wxyz, thrust_n)
+        return self._filter.update(self._raw)
+
+
+class ReturnForceEstimator:
+    """Return-leg force estimate, the paper's eq. (10) read as a residual filter:
+
+        f_ret[k] = f_rec[k] + LPF(f_raw[k] - f_rec[k])
+
+    The recorded force ``f_rec`` (the map, at the query point) passes straight through, with
+    no filter lag; only the residual between the live raw eq. (7) estimate and the record is
+    low-passed, so slow map errors (bias, a drifted flow, the faster vehicle's own drag) are
+    corrected while the live estimate's fast errors are not. With ``f_raw == f_rec`` the
+    output is ``f_rec`` at once; a step in ``f_rec`` appears in the output in the same tick.
+    docs/control.md explains why this, and not the literal typesetting, is the sensible
+    reading.
+
+    Map misses (``recorded_force_ned_n=None``, beyond ``max_distance_m``) use ``f_rec = 0``,
+    i.e. the estimate falls back to the plain low-passed live estimate. When coverage starts
+    or ends the residual state is shifted so that the output is continuous (no double
+    counting of the force, no jump); within coverage changes of the record pass through.
+
+    Parameters
+    ----------
+    cutoff_hz : float
+        Residual low-pass cut-off, Hz (default :data:`DEFAULT_RESIDUAL_CUTOFF_HZ`).
+    dt_s : float
+        Update period, s.
+    initial_estimate_ned_n : 3 floats, optional
+        The force estimate in use just before the return (the baseline's filtered value): the
+        first output then continues from it. ``None``: the residual starts at zero (trust the
+        record), or at the raw value when there is no record.
+    """
+
+    def __init__(self, cutoff_hz: float = DEFAULT_RESIDUAL_CUTOFF_HZ, dt_s: float = DEFAULT_DT_S,
+                 initial_estimate_ned_n: Sequence[float] | None = None):
+        self._filter = LowPassFilter(cutoff_hz, dt_s)
+        self._initial = None if initial_estimate_ned_n is None else _vec3(
+            initial_estimate_ned_n, "ReturnForceEstimator()", "initial_estimate_ned_n")
+        self._had_record: bool | None = None  # None: no update yet
+        self._value = np.zeros(3)
+
+    @property
+    def cutoff_hz(self) -> float:
+        return self._filter.cutoff_hz
+
+    @property
+    def value(self) -> np.ndarray:
+        """Last output, NED, N (a copy)."""
+        return self._value.copy()
+
+    @property
+    def residual(self) -> np.ndarray:
+        """Filtered residual ``LPF(f_raw - f_rec)``, NED, N (zeros before the first update)."""
+        v = self._filter.value
+        return np.zeros(3) if v is None else v
+
+    def reset(self, initial_estimate_ned_n: Sequence[float] | None = None) -> None:
+        """Start over, as if newly constructed with ``initial_estimate_ned_n``."""
+        self.__init__(self._filter.cutoff_hz, self._filter.dt_s, initial_estimate_ned_n)
+
+    def update(self, raw_force_ned_n: Sequence[float],
+               recorded_force_ned_n: Sequence[float] | None) -> np.ndarray:
+        """One tick: live raw eq. (7) estimate (``ForceEstimator.raw``) and the recorded force
+        at the query point (``None`` if the map has none there) -> the return estimate, NED, N."""
+        raw = _vec3(raw_force_ned_n, "ReturnForceEstimator.update()", "raw_force_ned_n")
+        has_record = recorded_force_ned_n is not None
+        rec = (_vec3(recorded_force_ned_n, "ReturnForceEstimator.update()", "recorded_force_ned_n")
+               if has_record else np.zeros(3))
+        if self._had_record is None:
+            if self._initial is not None:
+                self._filter.reset(self._initial - rec)
+            elif has_record:
+                self._filter.reset(np.zeros(3))
+            # else: uninitialised, the first residual (= raw) is taken as is
+        elif has_record != self._had_record:
+            # coverage starts or ends: keep rec + residual continuous across the switch
+            self._filter.reset(self._value - rec)
+        residual = self._filter.update(raw - rec)
+        self._value = rec + residual
+        self._had_record = has_record
+        return self._value.copy()
+
+
+class TorqueFilter:
+    """Low-pass on the vehicle's onboard disturbance-torque estimate (DEBUG_VECT ``TAU_D``,
+    FRD, N m), for the map. A missing sample (``None``) holds the last output.
+
+    The torque estimate itself (the paper's eq. (8), ``J dw/dt + w x J w - tau_p``, filtered)
+    runs onboard at 500 Hz, where the rate gyro and the motor torques are; the ground station
+    only records it, so the map's torque column is smoothed with the same cut-off as the force
+    (same lag, same place).
+    """
+
+    def __init__(self, cutoff_hz: float = DEFAULT_TORQUE_CUTOFF_HZ, dt_s: float = DEFAULT_DT_S):
+        self._filter = LowPassFilter(cutoff_hz, dt_s)
+
+    @property
+    def value(self) -> np.ndarray:
+        """Last output, FRD, N m (zeros before the first sample)."""
+        v = self._filter.value
+        return np.zeros(3) if v is None else v
+
+    def reset(self, torque_frd_nm: Sequence[float] | None = None) -> None:
+        self._filter.reset(torque_frd_nm)
+
+    def update(self, tau_d_frd_nm: Sequence[float] | None) -> np.ndarray:
+        """One tick with the latest TAU_D (``None`` if none arrived) -> filtered torque, FRD, N m."""
+        if tau_d_frd_nm is None:
+            return self.value
+        return self._filter.update(_vec3(tau_d_frd_nm, "TorqueFilter.update()", "tau_d_frd_nm"))

@@ -1,0 +1,256 @@
+"""Estimators against closed forms: filter step response, eq. (7) on synthetic IMU data,
+the eq. (10) residual combination, the motor-lag thrust model."""
+
+import math
+
+import numpy as np
+import pytest
+
+from groundstation.method.estimation import (
+    EstimationError,
+    ForceEstimator,
+    LowPassFilter,
+    MotorThrustModel,
+    ReturnForceEstimator,
+    TorqueFilter,
+    collective_thrust_from_actuators,
+    lowpass_alpha,
+    raw_disturbance_force,
+    thrust_from_normalized,
+)
+from groundstation.method.frames import euler_to_quat, quat_to_rotmat
+
+M = 0.154
+G = 9.81
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+def synthetic_specific_force(q, thrust_n, force_ned_n, mass_kg=M):
+    """What the accelerometer reads (FRD) for a vehicle with thrust T along body -z and an
+    external force f, by hand: Newton in NED gives a = (-T R e_z + f + m g e_z) / m, and an
+    accelerometer measures a_meas = R^T (a - g e_z)."""
+    R = quat_to_rotmat(q)
+    a_ned = (-thrust_n * (R @ E_Z) + np.asarray(force_ned_n) + mass_kg * G * E_Z) / mass_kg
+    return R.T @ (a_ned - G * E_Z)
+
+
+# --- low-pass -----------------------------------------------------------------------------
+
+def test_alpha_by_hand():
+    # fc = 1/(2 pi) Hz -> tau = 1 s; dt = 1 s -> alpha = 1 - 1/e
+    assert lowpass_alpha(1.0 / (2.0 * math.pi), 1.0) == pytest.approx(1.0 - math.exp(-1.0))
+    assert lowpass_alpha(math.inf, 0.02) == 1.0
+
+
+@pytest.mark.parametrize("cutoff_hz", [0.5, 2.0, 10.0])
+def test_step_response_matches_continuous_first_order_at_sample_times(cutoff_hz):
+    dt = 0.02
+    tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+    f = LowPassFilter(cutoff_hz, dt, initial=0.0)
+    for k in range(1, 101):
+        y = float(f.update(1.0))
+        assert y == pytest.approx(1.0 - math.exp(-k * dt / tau), abs=1e-12)
+    assert f.time_constant_s == pytest.approx(tau)
+
+
+def test_vector_filter_and_reset():
+    f = LowPassFilter(2.0, 0.02)
+    assert f.value is None and not f.initialized
+    assert np.allclose(f.update([1.0, 2.0, 3.0]), [1.0, 2.0, 3.0])  # no initial: first input
+    out = f.update([0.0, 0.0, 0.0])
+    assert np.allclose(out, (1.0 - f.alpha) * np.array([1.0, 2.0, 3.0]))
+    out[0] = 99.0  # the returned array is a copy, not the state
+    assert f.value[0] != 99.0
+    f.reset([5.0, 5.0, 5.0])
+    assert np.allclose(f.value, 5.0)
+
+
+def test_bad_filter_parameters_are_refused():
+    with pytest.raises(EstimationError, match="cutoff_hz"):
+        LowPassFilter(0.0, 0.02)
+    with pytest.raises(EstimationError, match="dt_s"):
+        LowPassFilter(2.0, 0.0)
+
+
+def test_white_noise_reduction_matches_the_documented_ratio():
+    # Stationary output variance of y = (1-a) y + a x for white x: a / (2 - a) of the input's.
+    rng = np.random.default_rng(3)
+    f = LowPassFilter(2.0, 0.02, initial=0.0)
+    x = rng.normal(0.0, 1.0, 200_000)
+    y = np.array([float(f.update(v)) for v in x])[1000:]
+    a = f.alpha
+    assert np.std(y) == pytest.approx(math.sqrt(a / (2.0 - a)), rel=0.03)
+
+
+# --- eq. (7) ------------------------------------------------------------------------------
+
+def test_hover_at_rest_has_no_disturbance():
+    f = raw_disturbance_force(M, [0.0, 0.0, -G], [1, 0, 0, 0], M * G)
+    assert np.allclose(f, 0.0, atol=1e-12)
+
+
+def test_on_the_ground_the_normal_force_appears():
+    f = raw_disturbance_force(M, [0.0, 0.0, -G], [1, 0, 0, 0], 0.0)
+    assert np.allclose(f, [0.0, 0.0, -M * G])
+
+
+def test_recovers_a_known_constant_force_within_2_percent_with_noise():
+    q = euler_to_quat(math.radians(12.0), math.radians(-20.0), math.radians(40.0))
+    thrust_n = 1.9
+    force_true = np.array([0.30, -0.20, 0.10])
+    a_clean = synthetic_specific_force(q, thrust_n, force_true)
+    rng = np.random.default_rng(7)
+    est = ForceEstimator(M, cutoff_hz=2.0, dt_s=0.02)
+    for _ in range(250):  # 5 s, > 60 time constants
+        out = est.update(a_clean + rng.normal(0.0, 0.05, 3), q, thrust_n)
+    assert np.linalg.norm(out - force_true) <= 0.02 * np.linalg.norm(force_true)
+    # without noise the raw estimate is exact
+    est.update(a_clean, q, thrust_n)
+    assert np.allclose(est.raw, force_true, atol=1e-12)
+
+
+def test_force_estimate_is_independent_of_the_motion():
+    # Same force, different thrust and attitude (so a different acceleration): same estimate.
+    force_true = np.array([-0.1, 0.25, -0.05])
+    for roll, pitch, yaw, thrust in [(0.0, 0.0, 0.0, 1.0), (0.4, 0.1, -2.0, 2.5), (-0.3, 0.5, 1.0, 0.7)]:
+        q = euler_to_quat(roll, pitch, yaw)
+        a = synthetic_specific_force(q, thrust, force_true)
+        assert np.allclose(raw_disturbance_force(M, a, q, thrust), force_true, atol=1e-12)
+
+
+def test_force_estimator_filters_a_step_like_the_low_pass():
+    q = [1.0, 0.0, 0.0, 0.0]
+    est = ForceEstimator(M, cutoff_hz=1.0, dt_s=0.02)  # starts at zero force
+    step = np.array([0.2, 0.0, 0.0])
+    a = synthetic_specific_force(q, M * G, step)
+    tau = 1.0 / (2.0 * math.pi)
+    for k in range(1, 30):
+        out = est.update(a, q, M * G)
+        assert out[0] == pytest.approx(0.2 * (1.0 - math.exp(-k * 0.02 / tau)), rel=1e-9)
+    est.reset()
+    assert np.allclose(est.value, 0.0)
+
+
+def test_force_estimator_refuses_non_finite_input():
+    est = ForceEstimator(M)
+    with pytest.raises(EstimationError, match="specific_force_frd_m_s2"):
+        est.update([0.0, math.nan, -G], [1, 0, 0, 0], 1.5)
+    with pytest.raises(EstimationError, match="thrust_n"):
+        est.update([0.0, 0.0, -G], [1, 0, 0, 0], math.inf)
+    with pytest.raises(EstimationError, match="mass_kg"):
+        ForceEstimator(0.0)
+
+
+# --- thrust sources -----------------------------------------------------------------------
+
+def test_motor_model_step_by_hand():
+    m = MotorThrustModel(time_constant_s=0.025, dt_s=0.02, initial_thrust_n=0.0)
+    assert m.advance(2.0) == pytest.approx(2.0 * (1.0 - math.exp(-0.8)))
+    for _ in range(50):
+        m.advance(2.0)
+    assert m.thrust_n == pytest.approx(2.0)
+    assert MotorThrustModel(0.0, 0.02).advance(1.3) == 1.3
+
+
+def test_thrust_conversions():
+    assert thrust_from_normalized(0.5, 4.6) == pytest.approx(2.3)
+    assert collective_thrust_from_actuators([0.5, 0.5, 0.5, 0.5], 4.6) == pytest.approx(2.3)
+    assert collective_thrust_from_actuators([1.0, 0.0, 1.0, 0.0], 4.6) == pytest.approx(2.3)
+    with pytest.raises(EstimationError):
+        collective_thrust_from_actuators([], 4.6)
+
+
+def test_commanded_thrust_without_lag_model_biases_the_estimate_during_a_thrust_step():
+    # The trade-off documented in docs/control.md: during motor lag, the commanded thrust is
+    # not the produced thrust, and eq. (7) sees the difference as a disturbance.
+    q = [1.0, 0.0, 0.0, 0.0]
+    motors = MotorThrustModel(0.025, 0.02, initial_thrust_n=M * G)
+    cmd = M * G + 0.5
+    actual = motors.advance(cmd)
+    a = synthetic_specific_force(q, actual, np.zeros(3))
+    assert raw_disturbance_force(M, a, q, actual) == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    biased = raw_disturbance_force(M, a, q, cmd)
+    assert biased[2] == pytest.approx(cmd - actual)  # along +z NED: looks like a downward push
+
+
+# --- eq. (10) -----------------------------------------------------------------------------
+
+def test_return_estimate_equals_record_when_live_agrees():
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    rec = np.array([0.3, -0.1, 0.05])
+    assert np.allclose(est.update(rec, rec), rec)  # immediately, no filter lag
+    for _ in range(10):
+        assert np.allclose(est.update(rec, rec), rec)
+
+
+def test_step_in_record_passes_without_lag():
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    rec0, rec1 = np.array([0.0, 0.0, 0.0]), np.array([0.4, 0.0, -0.1])
+    est.update(rec0, rec0)
+    assert np.allclose(est.update(rec1, rec1), rec1)
+    # even if the live estimate has not seen the step at all (it lags): the record leads,
+    # and only the residual filter lets the live disagreement in, slowly.
+    est2 = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    est2.update(rec0, rec0)
+    out = est2.update(rec0, rec1)
+    a = lowpass_alpha(0.5, 0.02)
+    assert np.allclose(out, rec1 + a * (rec0 - rec1))
+
+
+def test_residual_bias_is_learned_with_the_residual_time_constant():
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    bias = np.array([0.1, 0.0, -0.05])
+    tau = 1.0 / (2.0 * math.pi * 0.5)
+    for k in range(0, 100):
+        rec = np.array([0.2 * math.sin(0.3 * k), 0.1, 0.0])  # a record varying along the path
+        out = est.update(rec + bias, rec)
+        # the residual state starts at zero (trust the record); the (k+1)-th update gives
+        # the first-order step response 1 - exp(-(k+1) dt / tau)
+        expected = rec + bias * (1.0 - math.exp(-(k + 1) * 0.02 / tau))
+        assert np.allclose(out, expected, atol=1e-12)
+
+
+def test_initial_estimate_gives_continuity_at_the_start_of_the_return():
+    f_prev = np.array([0.2, 0.1, 0.0])
+    rec = np.array([0.5, 0.0, 0.0])
+    raw = f_prev.copy()
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02, initial_estimate_ned_n=f_prev)
+    a = lowpass_alpha(0.5, 0.02)
+    # residual state starts at f_prev - rec and moves by alpha towards raw - rec
+    assert np.allclose(est.update(raw, rec), rec + (f_prev - rec) + a * ((raw - rec) - (f_prev - rec)))
+
+
+def test_map_miss_falls_back_to_the_live_low_pass_continuously():
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    rec = np.array([0.4, 0.0, 0.0])
+    live = np.array([0.1, 0.0, 0.0])
+    for _ in range(5):
+        before = est.update(live, rec)
+    a = lowpass_alpha(0.5, 0.02)
+    after = est.update(live, None)  # coverage ends: continuous, then towards the live value
+    assert np.allclose(after, before + a * (live - before))
+    for _ in range(500):
+        after = est.update(live, None)
+    assert np.allclose(after, live, atol=1e-6)
+    # coverage starts again: continuous too (no double counting of rec on top of live)
+    back = est.update(live, rec)
+    assert np.allclose(back, after + a * (live - after), atol=1e-9)
+
+
+def test_return_estimator_reset_and_errors():
+    est = ReturnForceEstimator()
+    est.update([1.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    est.reset()
+    assert np.allclose(est.update([0.3, 0.0, 0.0], [0.3, 0.0, 0.0]), [0.3, 0.0, 0.0])
+    with pytest.raises(EstimationError, match="recorded_force_ned_n"):
+        est.update([0.0, 0.0, 0.0], [0.0, math.nan, 0.0])
+
+
+# --- torque -------------------------------------------------------------------------------
+
+def test_torque_filter_holds_on_missing_samples():
+    tf = TorqueFilter(cutoff_hz=2.0, dt_s=0.02)
+    assert np.allclose(tf.update(None), 0.0)
+    assert np.allclose(tf.update([0.001, 0.0, -0.002]), [0.001, 0.0, -0.002])
+    y = tf.update([0.0, 0.0, 0.0])
+    assert np.allclose(tf.update(None), y)
