@@ -1,0 +1,184 @@
+"""Reading a run back: the end-of-flight summary, ``gcs report RUN_DIR`` and ``gcs map show MAP.npz``.
+
+The summary comes from the run directory's files only (``report.json`` for the leg figures and
+the abort reason, ``flight.csv`` for the phase durations), so the one printed at the end of a
+flight and the one ``gcs report`` prints later are the same. Problems with a file raise
+:class:`~groundstation.app.runlog.RunFileError` naming it; the two commands turn that into a
+message on stderr and exit code 2 (DESIGN "Command line": 2 = bad input).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+from rich import box
+from rich.console import Console
+from rich.table import Table
+
+from groundstation.app import plots
+from groundstation.app.runlog import RunFileError, read_flight_csv, read_report
+
+REPORT_FILE = "report.json"
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+def _fmt(x, fmt: str) -> str:
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return "—"
+    return format(x, fmt) if math.isfinite(x) else "—"
+
+
+def _size(n_bytes: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n_bytes < 1000 or unit == "GB":
+            return f"{n_bytes:.0f} {unit}" if unit == "B" else f"{n_bytes:.1f} {unit}"
+        n_bytes /= 1000.0
+    return f"{n_bytes} B"
+
+
+def run_files(run_dir: str | os.PathLike) -> list[Path]:
+    """Every file in the run directory (recursively, hidden temporaries left out), sorted."""
+    run_dir = Path(run_dir)
+    return sorted(p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith("."))
+
+
+def print_summary(run_dir: str | os.PathLike, console: Console | None = None) -> None:
+    """Print the leg table (RMSE, maximum error, speed, duration, samples), the phase durations,
+    the abort reason if any and the path of every file in ``run_dir``.
+
+    Raises RunFileError if report.json or flight.csv is missing or corrupt.
+    """
+    console = console if console is not None else Console()
+    run_dir = Path(run_dir)
+    report = read_report(run_dir / REPORT_FILE)
+    flight = read_flight_csv(run_dir / plots.FLIGHT_FILE)
+    legs = report.get("legs") or {}
+    if not isinstance(legs, dict):
+        raise RunFileError(f"{run_dir / REPORT_FILE}: 'legs' is not an object")
+
+    title = f"{report.get('mission', '?')} · return mode {report.get('return_mode', '?')}"
+    table = Table(title=title, box=box.SIMPLE_HEAVY, title_justify="left", title_style="bold")
+    table.add_column("leg")
+    table.add_column("RMSE (m)", justify="right")
+    table.add_column("max error (m)", justify="right")
+    table.add_column("speed (m/s)", justify="right")
+    table.add_column("duration (s)", justify="right")
+    table.add_column("samples", justify="right")
+    for name, leg in legs.items():
+        if not isinstance(leg, dict):
+            raise RunFileError(f"{run_dir / REPORT_FILE}: legs.{name} is not an object")
+        table.add_row(name, _fmt(leg.get("rmse_m"), ".4f"), _fmt(leg.get("max_error_m"), ".4f"),
+                      _fmt(leg.get("speed_m_s"), ".2f"), _fmt(leg.get("duration_s"), ".2f"),
+                      _fmt(leg.get("samples"), ".0f"))
+    if not legs:
+        table.add_row("(no leg flown)", "", "", "", "", "")
+    console.print(table)
+
+    segments = plots.phase_segments(flight) if len(flight) else []
+    durations: dict[str, float] = {}
+    for phase, start_s, end_s in segments:
+        durations[phase] = durations.get(phase, 0.0) + (end_s - start_s)
+    if segments:
+        total_s = segments[-1][2] - segments[0][1]
+        parts = ", ".join(f"{p} {d:.2f} s" for p, d in durations.items())
+        console.print(f"phases: {parts}; flight {total_s:.2f} s ({len(flight)} ticks)", highlight=False,
+                      soft_wrap=True)
+    else:
+        console.print("phases: flight.csv has no rows", style="yellow")
+    if report.get("aborted"):
+        console.print(f"ABORTED: {report.get('abort_reason') or 'no reason given'}", style="bold red",
+                      highlight=False, markup=False)
+    else:
+        console.print("completed: not aborted", style="green")
+
+    console.print("files:", style="bold")
+    for path in run_files(run_dir):
+        console.print(f"  {path}  ({_size(path.stat().st_size)})", highlight=False, markup=False, soft_wrap=True)
+
+
+def _error(command: str, exc: Exception) -> int:
+    print(f"{command}: {exc}", file=sys.stderr)
+    return EXIT_BAD_INPUT
+
+
+def report_command(run_dir: str | os.PathLike, console: Console | None = None) -> int:
+    """``gcs report RUN_DIR``: redraw plots/*.png from the run's files and print the summary.
+
+    Returns 0, or 2 with a message naming the file when one is missing or corrupt.
+    """
+    console = console if console is not None else Console()
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return _error("gcs report", RunFileError(f"{run_dir}: no such run directory"))
+    notes: list[str] = []
+    try:
+        written = plots.write_plots(run_dir, notes)
+        print_summary(run_dir, console)
+    except RunFileError as exc:
+        return _error("gcs report", exc)
+    except OSError as exc:  # e.g. a read-only run directory: the plots cannot be written
+        return _error("gcs report", RunFileError(f"{exc.filename or run_dir}: {exc.strerror or exc}"))
+    for note in notes:
+        console.print(f"note: {note}", style="yellow", highlight=False, markup=False)
+    console.print(f"plots rebuilt: {', '.join(p.name for p in written) or 'none'} in {run_dir / plots.PLOTS_DIR}",
+                  highlight=False, markup=False, soft_wrap=True)
+    return EXIT_OK
+
+
+def _range_rows(table: Table, label: str, a: np.ndarray, axes: tuple[str, str, str], unit: str) -> None:
+    for i, axis in enumerate(axes):
+        col = a[:, i]
+        table.add_row(f"{label} {axis}", f"{np.nanmin(col):+.3f}", f"{np.nanmax(col):+.3f}",
+                      f"{np.nanmean(col):+.3f}", unit)
+    n = np.linalg.norm(a, axis=1)
+    table.add_row(f"|{label}|", f"{np.nanmin(n):.3f}", f"{np.nanmax(n):.3f}", f"{np.nanmean(n):.3f}", unit)
+
+
+def map_show_command(path: str | os.PathLike, console: Console | None = None) -> int:
+    """``gcs map show MAP.npz``: print what a map holds (samples, time span, extent, force and
+    torque ranges, meta) and draw it to ``MAP.png`` beside the map.
+
+    Returns 0, or 2 with a message naming the file when it is missing or corrupt.
+    """
+    console = console if console is not None else Console()
+    path = Path(path)
+    try:
+        dmap = plots.read_map(path)
+    except RunFileError as exc:
+        return _error("gcs map show", exc)
+    console.print(f"map {path}: {len(dmap)} samples", style="bold", highlight=False, markup=False, soft_wrap=True)
+    if dmap.t_s is not None and len(dmap):
+        console.print(f"time {dmap.t_s.min():.2f} .. {dmap.t_s.max():.2f} s "
+                      f"({dmap.t_s.max() - dmap.t_s.min():.2f} s recorded)", highlight=False)
+    if len(dmap):
+        table = Table(box=box.SIMPLE_HEAVY)
+        table.add_column("")
+        table.add_column("min", justify="right")
+        table.add_column("max", justify="right")
+        table.add_column("mean", justify="right")
+        table.add_column("unit")
+        for i, axis in enumerate(("N", "E", "D")):
+            col = dmap.pos_ned_m[:, i]
+            table.add_row(f"position {axis}", f"{col.min():+.3f}", f"{col.max():+.3f}", f"{col.mean():+.3f}", "m")
+        _range_rows(table, "force", dmap.force_ned_n, ("N", "E", "D"), "N")
+        if dmap.torque_frd_nm is not None:
+            _range_rows(table, "torque", dmap.torque_frd_nm, ("x", "y", "z"), "N m")
+        console.print(table)
+    if dmap.meta:
+        console.print("meta: " + ", ".join(f"{k}={v}" for k, v in dmap.meta.items()), highlight=False,
+                      markup=False, soft_wrap=True)
+    png = path.with_suffix(".png")
+    try:
+        plots.plot_map(dmap, png)
+    except OSError as exc:
+        return _error("gcs map show", RunFileError(f"{png}: cannot write the picture ({exc.strerror or exc})"))
+    console.print(f"drawn to {png}", highlight=False, markup=False, soft_wrap=True)
+    return EXIT_OK
