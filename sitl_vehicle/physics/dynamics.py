@@ -1,0 +1,276 @@
+"""Quadrotor rigid-body dynamics in wind: four first-order motors, rotor aerodynamics per rotor,
+parasitic body drag and a ground plane. Pure math: state in, state out, no I/O, no clock.
+
+Frames: world NED (z down, gravity +g along z), body FRD, q = [w, x, y, z] rotating FRD->NED.
+The equations and every constant's source are in docs/physics.md. Summary, per rotor i at
+r_i (FRD) with thrust T_i along -z body and rotor speed W_i = sqrt(T_i / k_eta):
+
+    v_i   = R^T (v - w(p + R r_i)) + omega x r_i          air velocity relative to rotor i, FRD
+    F_i   = -W_i (k_d v_ix, k_d v_iy, k_z v_iz)            rotor drag (in plane) + axial inflow
+    F_b   = -1/2 rho Cd |v_c| (A_x v_cx, A_y v_cy, A_z v_cz),  v_c = R^T (v - w(p))
+    m a   = m g e_z + R (sum F_i + F_b - sum T_i e_z)
+    J dw  = sum r_i x (F_i - T_i e_z) + e_z k_m sum s_i T_i - omega x J omega
+    T_i'  = (T_cmd,i - T_i) / tau_m,   0 <= T_cmd,i <= max_thrust_total_n / 4
+
+Integration per step of dt (2 ms at 500 Hz): forces from the state at the start of the step
+(zero-order hold); position and velocity exact for that constant acceleration; body rate
+explicit Euler; attitude by the exact exponential map of the mean body rate over the step,
+then renormalized; motors by the exact solution of the first-order lag. Steps longer than
+MAX_SUBSTEP_S are split into equal substeps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+from sitl_vehicle.params import VehicleParams
+from sitl_vehicle.physics.wind import World
+
+MAX_SUBSTEP_S = 0.0025   # the 2 ms vehicle step is integrated in one piece (docs/physics.md "Integration")
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """What happened during one step (evaluated on the state at the start of the step).
+
+    specific_force_frd_m2: what an ideal accelerometer reads, R^T (a - g), body FRD, m/s^2
+        (on the ground at rest: -g along body z, [0, 0, -9.81] when level).
+    true_force_ned_n: total force minus gravity minus the motors' nominal thrust
+        (sum of motor_thrust_n along -z body), world NED, N: the aerodynamic force, exactly
+        what the paper's eq. (7) estimates with perfect thrust knowledge. Excludes the ground
+        reaction.
+    true_torque_frd_nm: all non-motor torques on the body (aerodynamic), body FRD, N m.
+    on_ground: the vehicle touches the ground plane (NED z = 0) at the end of the step.
+    """
+
+    specific_force_frd_m_s2: tuple[float, float, float]
+    true_force_ned_n: tuple[float, float, float]
+    true_torque_frd_nm: tuple[float, float, float]
+    on_ground: bool
+
+
+class Quadrotor:
+    """The simulated vehicle's rigid body. Mutable state, advanced by ``step``.
+
+    State attributes (lists of float, SI): pos_ned_m (3), vel_ned_m_s (3), q_wxyz (4, FRD->NED),
+    rate_frd_rad_s (3), motor_thrust_n (4, PX4 order). ``on_ground`` tells whether the vehicle
+    rests on the ground plane NED z = 0 (which it never passes).
+
+    ``step`` samples the world's wind at the four rotor hubs and the centre and then calls
+    ``world.wind.advance(t_s, dt_s)`` itself (advance is idempotent per interval, so a caller
+    that also advances the wind does no harm).
+    """
+
+    def __init__(self, params: VehicleParams, world: World,
+                 pos_ned_m: Sequence[float] = (0.0, 0.0, 0.0), yaw_rad: float = 0.0) -> None:
+        self.params = params
+        self.world = world
+        self.pos_ned_m = [float(pos_ned_m[0]), float(pos_ned_m[1]), min(float(pos_ned_m[2]), 0.0)]
+        self.vel_ned_m_s = [0.0, 0.0, 0.0]
+        self.q_wxyz = [math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)]
+        self.rate_frd_rad_s = [0.0, 0.0, 0.0]
+        self.motor_thrust_n = [0.0, 0.0, 0.0, 0.0]
+        self.on_ground = self.pos_ned_m[2] >= 0.0
+        self.last_info = StepInfo((0.0, 0.0, -params.gravity_m_s2), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), self.on_ground)
+
+        # Constants for the hot path (plain floats).
+        p = params
+        self._m = p.mass_kg
+        self._g = p.gravity_m_s2
+        self._jx, self._jy, self._jz = p.inertia_kg_m2
+        self._tmax = p.max_thrust_per_motor_n
+        self._km = p.yaw_moment_coeff_m
+        self._spin = tuple(float(s) for s in p.rotor_spin_dirs)
+        self._rotors = tuple(tuple(r) for r in p.rotor_positions_frd_m)
+        self._inv_k_eta = 1.0 / p.rotor_thrust_coeff_n_s2_rad2
+        self._kd = p.rotor_drag_coeff_kg_rad
+        self._kz = p.rotor_inflow_coeff_kg_rad
+        half_rho_cd = 0.5 * world.air_density_kg_m3 * p.body_drag_coeff
+        self._cda = tuple(half_rho_cd * a for a in p.body_area_frd_m2)
+        self._tau_m = p.motor_time_constant_s
+        self._alpha_dt = -1.0
+        self._alpha = 0.0
+        wind = world.wind
+        self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
+        self._wind_one = wind.velocity_ned_m_s
+        self._wind_advance = wind.advance
+
+    # ------------------------------------------------------------------------------------------
+    def step(self, t_s: float, dt_s: float, motor_cmd_n: Sequence[float]) -> StepInfo:
+        """Advance the state from t_s by dt_s (s) with the motor thrust commands (N, PX4 order 1..4).
+
+        Commands are clipped to [0, max_thrust_total_n / 4]; a non-finite command counts as 0.
+        Returns the StepInfo of the step.
+        """
+        if not dt_s > 0.0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        if len(motor_cmd_n) != 4:
+            raise ValueError(f"motor_cmd_n must have 4 entries, got {len(motor_cmd_n)}")
+        tmax = self._tmax
+        cmd = []
+        for c in motor_cmd_n:
+            if not c > 0.0:          # also catches NaN
+                c = 0.0
+            elif c > tmax:
+                c = tmax
+            cmd.append(c)
+        if dt_s <= MAX_SUBSTEP_S:
+            info = self._substep(t_s, dt_s, cmd)
+        else:
+            n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
+            h = dt_s / n
+            for k in range(n):
+                info = self._substep(t_s + k * h, h, cmd)
+        self._wind_advance(t_s, dt_s)
+        self.last_info = info
+        return info
+
+    def _substep(self, t_s: float, dt: float, cmd: list[float]) -> StepInfo:
+        pos = self.pos_ned_m
+        vel = self.vel_ned_m_s
+        q = self.q_wxyz
+        om = self.rate_frd_rad_s
+        thr = self.motor_thrust_n
+        px, py, pz = pos
+        vx, vy, vz = vel
+        qw, qx, qy, qz = q
+        wx, wy, wz = om
+
+        # R_ned_frd from q.
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        sx, sy, sz = qw * qx, qw * qy, qw * qz
+        r00 = 1.0 - 2.0 * (yy + zz); r01 = 2.0 * (xy - sz); r02 = 2.0 * (xz + sy)
+        r10 = 2.0 * (xy + sz); r11 = 1.0 - 2.0 * (xx + zz); r12 = 2.0 * (yz - sx)
+        r20 = 2.0 * (xz - sy); r21 = 2.0 * (yz + sx); r22 = 1.0 - 2.0 * (xx + yy)
+
+        rotors = self._rotors
+        # Wind at the four rotor hubs and the centre.
+        pts = [
+            (px + r00 * rx + r01 * ry + r02 * rz, py + r10 * rx + r11 * ry + r12 * rz, pz + r20 * rx + r21 * ry + r22 * rz)
+            for rx, ry, rz in rotors
+        ]
+        pts.append((px, py, pz))
+        batch = self._wind_batch
+        if batch is not None:
+            winds = batch(t_s, pts)
+        else:
+            one = self._wind_one
+            winds = [one(t_s, p_) for p_ in pts]
+
+        kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
+        fx = fy = fz = 0.0       # aerodynamic force, FRD
+        tx = ty = tz = 0.0       # aerodynamic torque, FRD
+        t_sum = 0.0
+        mx = my = 0.0            # motor thrust torque (x, y)
+        mz = 0.0                 # motor reaction torque / k_m
+        spin = self._spin
+        for i in range(4):
+            rx, ry, rz = rotors[i]
+            w = winds[i]
+            ax, ay, az = vx - w[0], vy - w[1], vz - w[2]
+            # R^T (v - w) + omega x r
+            bx = r00 * ax + r10 * ay + r20 * az + (wy * rz - wz * ry)
+            by = r01 * ax + r11 * ay + r21 * az + (wz * rx - wx * rz)
+            bz = r02 * ax + r12 * ay + r22 * az + (wx * ry - wy * rx)
+            ti = thr[i]
+            speed = math.sqrt(ti * inv_k_eta) if ti > 0.0 else 0.0
+            f1 = -kd * speed * bx
+            f2 = -kd * speed * by
+            f3 = -kz * speed * bz
+            fx += f1; fy += f2; fz += f3
+            tx += ry * f3 - rz * f2
+            ty += rz * f1 - rx * f3
+            tz += rx * f2 - ry * f1
+            t_sum += ti
+            mx -= ry * ti
+            my += rx * ti
+            mz += spin[i] * ti
+        # Parasitic body drag with the wind at the centre.
+        w = winds[4]
+        ax, ay, az = vx - w[0], vy - w[1], vz - w[2]
+        bx = r00 * ax + r10 * ay + r20 * az
+        by = r01 * ax + r11 * ay + r21 * az
+        bz = r02 * ax + r12 * ay + r22 * az
+        vmag = math.sqrt(bx * bx + by * by + bz * bz)
+        cx, cy, cz = self._cda
+        fx -= cx * vmag * bx
+        fy -= cy * vmag * by
+        fz -= cz * vmag * bz
+
+        # Translational: m a = m g e_z + R (F_aero - T e_z).
+        m = self._m
+        g = self._g
+        fzt = fz - t_sum
+        fnx = r00 * fx + r01 * fy + r02 * fzt
+        fny = r10 * fx + r11 * fy + r12 * fzt
+        fnz = r20 * fx + r21 * fy + r22 * fzt
+        acx, acy, acz = fnx / m, fny / m, fnz / m + g
+        # Aerodynamic force in NED (what eq. 7 estimates).
+        dnx = r00 * fx + r01 * fy + r02 * fz
+        dny = r10 * fx + r11 * fy + r12 * fz
+        dnz = r20 * fx + r21 * fy + r22 * fz
+
+        # Rotational: J dw = tau - omega x J omega.
+        jx, jy, jz = self._jx, self._jy, self._jz
+        ux = mx + tx - (wy * jz * wz - wz * jy * wy)
+        uy = my + ty - (wz * jx * wx - wx * jz * wz)
+        uz = self._km * mz + tz - (wx * jy * wy - wy * jx * wx)
+        nwx = wx + dt * ux / jx
+        nwy = wy + dt * uy / jy
+        nwz = wz + dt * uz / jz
+
+        # Attitude: q (x) exp(mean rate * dt / 2 ...), exact for the mean rate.
+        ex, ey, ez = 0.5 * (wx + nwx) * dt, 0.5 * (wy + nwy) * dt, 0.5 * (wz + nwz) * dt
+        ang2 = ex * ex + ey * ey + ez * ez
+        if ang2 > 1e-18:
+            ang = math.sqrt(ang2)
+            c = math.cos(0.5 * ang)
+            s = math.sin(0.5 * ang) / ang
+        else:
+            c = 1.0 - ang2 / 8.0
+            s = 0.5 - ang2 / 48.0
+        dw, dx, dy, dz = c, s * ex, s * ey, s * ez
+        nqw = qw * dw - qx * dx - qy * dy - qz * dz
+        nqx = qw * dx + qx * dw + qy * dz - qz * dy
+        nqy = qw * dy - qx * dz + qy * dw + qz * dx
+        nqz = qw * dz + qx * dy - qy * dx + qz * dw
+        inv = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
+
+        # Position/velocity: exact for the constant acceleration over the step.
+        hdt2 = 0.5 * dt * dt
+        npz = pz + vz * dt + acz * hdt2
+        # Motors: exact first-order lag.
+        if dt != self._alpha_dt:
+            self._alpha = 1.0 - math.exp(-dt / self._tau_m)
+            self._alpha_dt = dt
+        a = self._alpha
+        for i in range(4):
+            thr[i] += a * (cmd[i] - thr[i])
+
+        if npz >= 0.0:
+            # Ground contact: the legs stop all motion; the vehicle settles level, keeping its yaw.
+            on_ground = True
+            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            pos[2] = 0.0
+            vel[0] = vel[1] = vel[2] = 0.0
+            om[0] = om[1] = om[2] = 0.0
+            q[0] = math.cos(0.5 * yaw); q[1] = 0.0; q[2] = 0.0; q[3] = math.sin(0.5 * yaw)
+            # At rest a = 0: the accelerometer reads R^T (0 - g e_z) (attitude at the step start).
+            sf = (-g * r20, -g * r21, -g * r22)
+        else:
+            on_ground = False
+            pos[0] = px + vx * dt + acx * hdt2
+            pos[1] = py + vy * dt + acy * hdt2
+            pos[2] = npz
+            vel[0] = vx + acx * dt
+            vel[1] = vy + acy * dt
+            vel[2] = vz + acz * dt
+            om[0], om[1], om[2] = nwx, nwy, nwz
+            q[0], q[1], q[2], q[3] = nqw * inv, nqx * inv, nqy * inv, nqz * inv
+            # Specific force R^T (a - g e_z) = (F_aero - T e_z) / m in FRD.
+            sf = (fx / m, fy / m, fzt / m)
+        self.on_ground = on_ground
+        return StepInfo(sf, (dnx, dny, dnz), (tx, ty, tz), on_ground)

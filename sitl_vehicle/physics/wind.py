@@ -1,0 +1,771 @@
+"""Wind worlds: air density plus a sum of wind components (uniform, round jet, Dryden), from YAML.
+
+A world file holds ``air_density_kg_m3``, a list ``wind:`` of components whose velocities add,
+and an optional ``description``. Every component takes an optional ``time_profile`` that scales
+its whole velocity (mean and turbulence) over time. Turbulence is coloured noise driven by
+pre-generated, seeded normal samples and advanced only by ``advance(t_s, dt_s)``, so a run is
+reproducible for a given seed. All velocities are world NED, m/s. The models and their sources
+are in docs/physics.md ("Wind worlds").
+
+Hot path: ``velocities_ned_m_s(t_s, points)`` evaluates several points at once (the vehicle
+asks for its four rotors and its centre every 2 ms); plain floats and the math module only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Protocol, Sequence, runtime_checkable
+
+import numpy as np
+import yaml
+
+from sitl_vehicle.params import YamlLoader
+
+Vec3 = tuple[float, float, float]
+
+WORLDS_DIR = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "worlds")
+
+# ---- round turbulent jet constants (docs/physics.md "Round jet") ---------------------------------
+JET_DECAY_CONSTANT_B = 5.8          # u_c/U0 = B D/(x - x0); Hussein, Capp & George 1994 (LDA), Pope 2000 Table 5.1
+JET_SPREAD_RATE_S = 0.094           # r_half = S (x - x0); Hussein, Capp & George 1994 (LDA)
+JET_POTENTIAL_CORE_DIAMETERS = 6.0  # centreline keeps the exit speed to x = 6 D (REFERENCES; Pope 2000 ch. 5)
+LN2 = math.log(2.0)
+
+# ---- Dryden constants (docs/physics.md "Dryden turbulence") -------------------------------------
+FT_PER_M = 1.0 / 0.3048
+DRYDEN_MIN_REFERENCE_SPEED_M_S = 1.0   # floor of the Taylor advection speed V when no mean wind
+DRYDEN_SPECS = ("mil_f_8785c", "mil_hdbk_1797")
+
+NOISE_BLOCK_ROWS = 4096     # normal samples pre-generated per refill (rows x channels)
+
+
+class WorldError(ValueError):
+    """A world file is invalid. ``str()`` reads ``FILE: KEY: problem``."""
+
+    def __init__(self, file: str, key: str, problem: str) -> None:
+        self.file = file
+        self.key = key
+        self.problem = problem
+        super().__init__(f"{file}: {key}: {problem}")
+
+
+@runtime_checkable
+class WindField(Protocol):
+    """Anything that gives the wind velocity at a time and a place."""
+
+    def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
+        """Wind (air) velocity, world NED, m/s, at time t_s and position pos_ned_m (NED, m)."""
+        ...
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        """Step the internal turbulence state from t_s to t_s + dt_s (seeded); no-op if none.
+
+        Calling it again for an interval already advanced is a no-op, so the vehicle and its
+        caller may both call it."""
+        ...
+
+
+# ---- time profiles -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TimeProfile:
+    """Scale factor s(t) applied to a whole component.
+
+    kinds: ``constant`` s = 1; ``step`` s = 1 for t < at_s, scale_after from at_s on;
+    ``ramp`` s = 1 until from_s, linear to scale_after at to_s, then scale_after;
+    ``sine`` s = 1 + amplitude sin(2 pi t / period_s).
+    """
+
+    kind: str = "constant"
+    at_s: float = 0.0
+    from_s: float = 0.0
+    to_s: float = 0.0
+    scale_after: float = 1.0
+    period_s: float = 1.0
+    amplitude: float = 0.0
+
+    def scale(self, t_s: float) -> float:
+        k = self.kind
+        if k == "constant":
+            return 1.0
+        if k == "step":
+            return self.scale_after if t_s >= self.at_s else 1.0
+        if k == "ramp":
+            if t_s <= self.from_s:
+                return 1.0
+            if t_s >= self.to_s:
+                return self.scale_after
+            return 1.0 + (self.scale_after - 1.0) * (t_s - self.from_s) / (self.to_s - self.from_s)
+        # sine
+        return 1.0 + self.amplitude * math.sin(2.0 * math.pi * t_s / self.period_s)
+
+
+CONSTANT_PROFILE = TimeProfile()
+
+
+class _NormalStream:
+    """Seeded standard-normal samples handed out row by row from pre-generated blocks."""
+
+    __slots__ = ("_rng", "_cols", "_rows", "_i")
+
+    def __init__(self, seed_seq: np.random.SeedSequence, cols: int) -> None:
+        self._rng = np.random.Generator(np.random.PCG64(seed_seq))
+        self._cols = cols
+        self._rows: list[list[float]] = []
+        self._i = 0
+
+    def row(self) -> list[float]:
+        i = self._i
+        if i >= len(self._rows):
+            self._rows = self._rng.standard_normal((NOISE_BLOCK_ROWS, self._cols)).tolist()
+            i = 0
+        self._i = i + 1
+        return self._rows[i]
+
+
+class _Advancing:
+    """Guards advance() so each interval is stepped exactly once."""
+
+    _t_state_s: float = -math.inf
+
+    def _claim(self, t_s: float, dt_s: float) -> bool:
+        t_end = t_s + dt_s
+        if dt_s <= 0.0 or t_end <= self._t_state_s + 1e-9:
+            return False
+        self._t_state_s = t_end
+        return True
+
+
+# ---- components -----------------------------------------------------------------------------
+
+class UniformWind:
+    """The same velocity everywhere: velocity_ned_m_s * s(t)."""
+
+    def __init__(self, velocity_ned_m_s: Sequence[float], time_profile: TimeProfile = CONSTANT_PROFILE) -> None:
+        self.velocity = tuple(float(v) for v in velocity_ned_m_s)
+        self.time_profile = time_profile
+
+    def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
+        s = self.time_profile.scale(t_s)
+        u = self.velocity
+        return (s * u[0], s * u[1], s * u[2])
+
+    def velocities_ned_m_s(self, t_s: float, points: Sequence[Sequence[float]]) -> list[list[float]]:
+        s = self.time_profile.scale(t_s)
+        u0, u1, u2 = self.velocity
+        v = [s * u0, s * u1, s * u2]
+        return [list(v) for _ in points]
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        return None
+
+
+class RoundJet(_Advancing):
+    """Round turbulent free jet from a circular exit, optionally with a sector of the exit blocked.
+
+    Coordinates: x = (p - c).d along the axis from the exit plane, r = distance from the axis.
+    Mean speed (along d only; entrainment inflow neglected), D = exit diameter, U0 = exit speed,
+    x_p = 6 D the potential-core length, x0 = x_p - B D the virtual origin:
+
+    * x <= 0 (behind the exit plane): 0.
+    * 0 < x < x_p (near field): a top-hat core of radius R (1 - x/x_p) at U0, wrapped in a
+      shear layer u = U0 exp(-ln2 ((r - r_core)/b)^2) whose half-width b = (x/x_p) S B D grows
+      from 0 at the exit to the far-field half-width at x_p.
+    * x >= x_p (far field, self-similar): u_c = U0 B D/(x - x0), u = u_c exp(-ln2 (r/r_half)^2),
+      r_half = S (x - x0). Continuous with the near field at x_p.
+
+    Blocked sector [from, to] deg: angle about the jet axis by the right-hand rule, 0 deg = the
+    direction of world "down" (NED +z) projected normal to the axis (north if the jet is
+    vertical). The blocked part of the exit carries no flow: the speed is multiplied by the open
+    fraction of the arc of half-width w/r around the point (w = local shear-layer width, so the
+    edge is smeared by the shear layer), blending over x_p..2 x_p into an axisymmetric jet of
+    the reduced momentum flux, factor sqrt(1 - blocked fraction).
+
+    Turbulence: u' = TI * |u_mean| * n(t), n three independent unit-variance first-order
+    Gauss-Markov (Ornstein-Uhlenbeck) processes with time scale T (default D/U0), shared by all
+    points (the vehicle is smaller than the energy-containing eddies).
+    """
+
+    def __init__(
+        self,
+        exit_center_ned_m: Sequence[float],
+        direction_ned: Sequence[float],
+        exit_diameter_m: float,
+        exit_speed_m_s: float,
+        turbulence_intensity: float = 0.0,
+        blocked_sector_deg: Sequence[float] | None = None,
+        turbulence_time_scale_s: float | None = None,
+        time_profile: TimeProfile = CONSTANT_PROFILE,
+        seed_seq: np.random.SeedSequence | None = None,
+    ) -> None:
+        self.exit_center = tuple(float(v) for v in exit_center_ned_m)
+        n = math.sqrt(sum(float(v) ** 2 for v in direction_ned))
+        self.direction = tuple(float(v) / n for v in direction_ned)
+        self.exit_diameter_m = float(exit_diameter_m)
+        self.exit_speed_m_s = float(exit_speed_m_s)
+        self.turbulence_intensity = float(turbulence_intensity)
+        self.time_profile = time_profile
+        D = self.exit_diameter_m
+        self.core_length_m = JET_POTENTIAL_CORE_DIAMETERS * D
+        self.virtual_origin_m = self.core_length_m - JET_DECAY_CONSTANT_B * D
+        self.core_end_half_width_m = JET_SPREAD_RATE_S * JET_DECAY_CONSTANT_B * D
+        self.turbulence_time_scale_s = (
+            float(turbulence_time_scale_s) if turbulence_time_scale_s is not None else D / self.exit_speed_m_s
+        )
+        # Angle reference e1 (0 deg) and e2 (90 deg) = d x e1, right-handed about d.
+        dx, dy, dz = self.direction
+        ex, ey, ez = (-dz * dx, -dz * dy, 1.0 - dz * dz)       # down minus its axial part
+        ne = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if ne < 1e-6:                                           # vertical jet: use north
+            ex, ey, ez = (1.0 - dx * dx, -dx * dy, -dx * dz)
+            ne = math.sqrt(ex * ex + ey * ey + ez * ez)
+        self.angle_ref_e1 = (ex / ne, ey / ne, ez / ne)
+        e1 = self.angle_ref_e1
+        self.angle_ref_e2 = (dy * e1[2] - dz * e1[1], dz * e1[0] - dx * e1[2], dx * e1[1] - dy * e1[0])
+        if blocked_sector_deg is not None:
+            a0, a1 = float(blocked_sector_deg[0]), float(blocked_sector_deg[1])
+            length = (a1 - a0) % 360.0
+            self.blocked_sector_deg: tuple[float, float] | None = (a0, a1)
+            self._block_start_rad = math.radians(a0 % 360.0)
+            self._block_len_rad = math.radians(length)
+            self.blocked_fraction = length / 360.0
+        else:
+            self.blocked_sector_deg = None
+            self._block_start_rad = 0.0
+            self._block_len_rad = 0.0
+            self.blocked_fraction = 0.0
+        # Turbulence state (unit variance OU per world axis).
+        self._noise = _NormalStream(seed_seq or np.random.SeedSequence(0), 3)
+        r0 = self._noise.row()
+        self._n = [r0[0], r0[1], r0[2]]   # start in the stationary distribution
+        self._ou_cache: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+
+    # -- mean field ----------------------------------------------------------------------------
+    def mean_speed_m_s(self, x_m: float, r_m: float, angle_rad: float = 0.0) -> float:
+        """Mean speed along the axis (m/s) at axial distance x_m, radius r_m and angle angle_rad
+        (about the axis from the documented reference), before the time profile."""
+        u = self._profile(x_m, r_m)
+        if self._block_len_rad > 0.0 and u > 0.0:
+            u *= self._open_factor(x_m, r_m, angle_rad)
+        return u
+
+    def half_width_m(self, x_m: float) -> float:
+        """Radius (m) where the unblocked mean speed falls to half the centreline value."""
+        xp = self.core_length_m
+        if x_m >= xp:
+            return JET_SPREAD_RATE_S * (x_m - self.virtual_origin_m)
+        s = max(x_m, 0.0) / xp
+        return 0.5 * self.exit_diameter_m * (1.0 - s) + s * self.core_end_half_width_m
+
+    def centreline_speed_m_s(self, x_m: float) -> float:
+        """Unblocked centreline mean speed (m/s) at axial distance x_m."""
+        return self._profile(x_m, 0.0)
+
+    def _profile(self, x: float, r: float) -> float:
+        if x <= 0.0:
+            return 0.0
+        xp = self.core_length_m
+        U0 = self.exit_speed_m_s
+        if x < xp:
+            s = x / xp
+            r_core = 0.5 * self.exit_diameter_m * (1.0 - s)
+            if r <= r_core:
+                return U0
+            b = s * self.core_end_half_width_m
+            q = (r - r_core) / b
+            return U0 * math.exp(-LN2 * q * q)
+        xv = x - self.virtual_origin_m
+        rh = JET_SPREAD_RATE_S * xv
+        q = r / rh
+        return U0 * JET_DECAY_CONSTANT_B * self.exit_diameter_m / xv * math.exp(-LN2 * q * q)
+
+    def _open_factor(self, x: float, r: float, angle: float) -> float:
+        """Open fraction of the exit seen by a point, smoothed by the shear layer (see class doc)."""
+        xp = self.core_length_m
+        if x < xp:
+            w = (x / xp) * self.core_end_half_width_m
+            lam = 0.0
+        else:
+            w = JET_SPREAD_RATE_S * (x - self.virtual_origin_m)
+            lam = min((x - xp) / xp, 1.0)
+        L = self._block_len_rad
+        two_pi = 2.0 * math.pi
+        phi = (angle - self._block_start_rad) % two_pi
+        if r * math.pi <= w:
+            open_near = 1.0 - self.blocked_fraction
+        else:
+            half = w / r
+            if half < 1e-9:
+                open_near = 0.0 if 0.0 < phi < L else 1.0
+            else:
+                lo, hi = phi - half, phi + half
+                blocked = (max(0.0, min(hi, L) - max(lo, 0.0))
+                           + max(0.0, min(hi, two_pi + L) - max(lo, two_pi))
+                           + max(0.0, min(hi, L - two_pi) - max(lo, -two_pi)))
+                open_near = 1.0 - blocked / (2.0 * half)
+        if lam <= 0.0:
+            return open_near
+        return (1.0 - lam) * open_near + lam * math.sqrt(1.0 - self.blocked_fraction)
+
+    # -- WindField -----------------------------------------------------------------------------
+    def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
+        v = self.velocities_ned_m_s(t_s, (pos_ned_m,))[0]
+        return (v[0], v[1], v[2])
+
+    def velocities_ned_m_s(self, t_s: float, points: Sequence[Sequence[float]]) -> list[list[float]]:
+        s = self.time_profile.scale(t_s)
+        cx, cy, cz = self.exit_center
+        dx, dy, dz = self.direction
+        ti = self.turbulence_intensity
+        n = self._n
+        # velocity = s * u * (d + TI n): mean along the axis plus isotropic fluctuation.
+        gx, gy, gz = dx + ti * n[0], dy + ti * n[1], dz + ti * n[2]
+        blocked = self._block_len_rad > 0.0
+        e1 = self.angle_ref_e1
+        e2 = self.angle_ref_e2
+        out = []
+        for p in points:
+            px, py, pz = p[0] - cx, p[1] - cy, p[2] - cz
+            x = px * dx + py * dy + pz * dz
+            if x <= 0.0:
+                out.append([0.0, 0.0, 0.0])
+                continue
+            rx, ry, rz = px - x * dx, py - x * dy, pz - x * dz
+            r = math.sqrt(rx * rx + ry * ry + rz * rz)
+            u = self._profile(x, r)
+            if blocked and u > 0.0:
+                ang = math.atan2(rx * e2[0] + ry * e2[1] + rz * e2[2], rx * e1[0] + ry * e1[1] + rz * e1[2])
+                u *= self._open_factor(x, r, ang)
+            u *= s
+            out.append([u * gx, u * gy, u * gz])
+        return out
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        if not self._claim(t_s, dt_s):
+            return
+        dt_c, a, b = self._ou_cache
+        if dt_c != dt_s:
+            a = math.exp(-dt_s / self.turbulence_time_scale_s)
+            b = math.sqrt(1.0 - a * a)
+            self._ou_cache = (dt_s, a, b)
+        w = self._noise.row()
+        n = self._n
+        n[0] = a * n[0] + b * w[0]
+        n[1] = a * n[1] + b * w[1]
+        n[2] = a * n[2] + b * w[2]
+
+
+class DrydenWind(_Advancing):
+    """Dryden turbulence (MIL-F-8785C / MIL-HDBK-1797 low-altitude form) on a mean wind.
+
+    Inputs: ``intensity_m_s`` = sigma_w (vertical rms, the spec's 0.1 W20) and
+    ``scale_length_m`` = L_w (the vertical scale length: L_w = h in MIL-F-8785C, h/2 in
+    MIL-HDBK-1797, which fixes the altitude h). Horizontal axes follow the low-altitude rules
+    (h in ft): sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4,
+    L_u = h / (0.177 + 0.000823 h)^1.2, L_v = L_u (8785C) or L_u/2 (1797). Below 10 ft the same
+    formulas are used (they are smooth and tend to the constant ratios 2.0 and 8.0 h as h -> 0).
+
+    Forming filters with V the Taylor advection speed (|mean wind|, at least 1 m/s, or
+    ``reference_speed_m_s``): u first order with time constant L_u/V; v and w second order
+    (1 + sqrt(3) T s)/(1 + T s)^2, T = L/V (8785C; 1797 uses 2 L_v for v). Each channel is
+    discretised exactly (matrix exponential, Van Loan noise covariance) and scaled so its
+    stationary variance is sigma^2 exactly. u is along the mean wind's horizontal direction
+    (north when calm), v to its right, w down. The field is spatially uniform (frozen over the
+    vehicle's 0.16 m).
+    """
+
+    def __init__(
+        self,
+        mean_wind_ned_m_s: Sequence[float],
+        intensity_m_s: float,
+        scale_length_m: float,
+        spec: str = "mil_f_8785c",
+        reference_speed_m_s: float | None = None,
+        time_profile: TimeProfile = CONSTANT_PROFILE,
+        seed_seq: np.random.SeedSequence | None = None,
+    ) -> None:
+        self.mean = tuple(float(v) for v in mean_wind_ned_m_s)
+        self.spec = spec
+        self.time_profile = time_profile
+        sigma_w = float(intensity_m_s)
+        L_w = float(scale_length_m)
+        h_m = L_w if spec == "mil_f_8785c" else 2.0 * L_w
+        h_ft = h_m * FT_PER_M
+        k = 0.177 + 0.000823 * h_ft
+        sigma_uv = sigma_w / k ** 0.4
+        L_u = h_m / k ** 1.2
+        L_v = L_u if spec == "mil_f_8785c" else 0.5 * L_u
+        self.altitude_m = h_m
+        self.sigma_m_s = (sigma_uv, sigma_uv, sigma_w)
+        self.scale_lengths_m = (L_u, L_v, L_w)
+        speed = math.hypot(math.hypot(self.mean[0], self.mean[1]), self.mean[2])
+        self.reference_speed_m_s = (
+            float(reference_speed_m_s) if reference_speed_m_s is not None
+            else max(speed, DRYDEN_MIN_REFERENCE_SPEED_M_S)
+        )
+        V = self.reference_speed_m_s
+        self.time_constants_s = (
+            L_u / V,
+            (2.0 * L_v if spec == "mil_hdbk_1797" else L_v) / V,
+            L_w / V,
+        )
+        heading = math.atan2(self.mean[1], self.mean[0]) if math.hypot(self.mean[0], self.mean[1]) > 1e-9 else 0.0
+        self._cos_h, self._sin_h = math.cos(heading), math.sin(heading)
+        self._noise = _NormalStream(seed_seq or np.random.SeedSequence(0), 5)
+        self._coeffs_dt = -1.0
+        self._coeffs: tuple = ()
+        # States: u (1), v (2), w (2), started from the stationary distribution.
+        self._state = [0.0] * 5
+        self._init_stationary()
+        self._gust = [0.0, 0.0, 0.0]
+        self._update_gust()
+
+    # Continuous second-order channel (1 + sqrt3 T s)/(1 + T s)^2 in controllable form:
+    #   x' = A x + B w, y = C x, A = [[0, 1], [-1/T^2, -2/T]], B = [0, 1], C = [1/T^2, sqrt3/T].
+    @staticmethod
+    def _second_order(T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        A = np.array([[0.0, 1.0], [-1.0 / T ** 2, -2.0 / T]])
+        B = np.array([[0.0], [1.0]])
+        C = np.array([[1.0 / T ** 2, math.sqrt(3.0) / T]])
+        return A, B, C
+
+    def _discretise(self, dt_s: float) -> tuple:
+        """Exact discretisation for step dt_s; outputs scaled to stationary variance sigma^2."""
+        from scipy.linalg import cholesky, expm, solve_discrete_lyapunov
+
+        Tu, Tv, Tw = self.time_constants_s
+        su, sv, sw = self.sigma_m_s
+        a_u = math.exp(-dt_s / Tu)
+        b_u = su * math.sqrt(1.0 - a_u * a_u)
+        chans = []
+        for T, sigma in ((Tv, sv), (Tw, sw)):
+            A, B, C = self._second_order(T)
+            n = 2
+            # Van Loan: expm([[-A, B B^T], [0, A^T]] dt) -> Ad and Qd for unit white noise.
+            M = np.zeros((2 * n, 2 * n))
+            M[:n, :n] = -A
+            M[:n, n:] = B @ B.T
+            M[n:, n:] = A.T
+            E = expm(M * dt_s)
+            Ad = E[n:, n:].T
+            Qd = Ad @ E[:n, n:]
+            Qd = 0.5 * (Qd + Qd.T)
+            P = solve_discrete_lyapunov(Ad, Qd)
+            var = float((C @ P @ C.T)[0, 0])
+            g = sigma / math.sqrt(var) if var > 0.0 else 0.0
+            Lq = cholesky(Qd + 1e-300 * np.eye(2), lower=True)
+            chans.append((Ad, Lq, (C * g).ravel(), P))
+        return (a_u, b_u, chans)
+
+    def _ensure(self, dt_s: float) -> None:
+        if dt_s != self._coeffs_dt:
+            a_u, b_u, chans = self._discretise(dt_s)
+            flat = [a_u, b_u]
+            for Ad, Lq, Cg, _P in chans:
+                flat += [Ad[0, 0], Ad[0, 1], Ad[1, 0], Ad[1, 1], Lq[0, 0], Lq[1, 0], Lq[1, 1], Cg[0], Cg[1]]
+            self._coeffs = tuple(float(v) for v in flat)
+            self._coeffs_dt = dt_s
+
+    def _init_stationary(self) -> None:
+        """Draw the initial state from the stationary distribution (unit-noise state covariance)."""
+        from scipy.linalg import cholesky
+
+        _a_u, _b_u, chans = self._discretise(0.002)
+        w = self._noise.row()
+        self._state[0] = self.sigma_m_s[0] * w[0]
+        for i, (_Ad, _Lq, _Cg, P) in enumerate(chans):
+            Lp = cholesky(P + 1e-300 * np.eye(2), lower=True)
+            z0, z1 = w[1 + 2 * i], w[2 + 2 * i]
+            self._state[1 + 2 * i] = float(Lp[0, 0] * z0)
+            self._state[2 + 2 * i] = float(Lp[1, 0] * z0 + Lp[1, 1] * z1)
+        self._ensure(0.002)
+
+    def _update_gust(self) -> None:
+        c = self._coeffs
+        x = self._state
+        u = x[0]
+        v = c[9] * x[1] + c[10] * x[2]
+        w = c[18] * x[3] + c[19] * x[4]
+        ch, sh = self._cos_h, self._sin_h
+        g = self._gust
+        g[0] = ch * u - sh * v
+        g[1] = sh * u + ch * v
+        g[2] = w
+
+    def gust_ned_m_s(self) -> Vec3:
+        """Current turbulent part (without mean and time profile), NED, m/s."""
+        return (self._gust[0], self._gust[1], self._gust[2])
+
+    def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
+        s = self.time_profile.scale(t_s)
+        m, g = self.mean, self._gust
+        return (s * (m[0] + g[0]), s * (m[1] + g[1]), s * (m[2] + g[2]))
+
+    def velocities_ned_m_s(self, t_s: float, points: Sequence[Sequence[float]]) -> list[list[float]]:
+        v = self.velocity_ned_m_s(t_s, (0.0, 0.0, 0.0))
+        return [[v[0], v[1], v[2]] for _ in points]
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        if not self._claim(t_s, dt_s):
+            return
+        self._ensure(dt_s)
+        c = self._coeffs
+        x = self._state
+        w = self._noise.row()
+        x[0] = c[0] * x[0] + c[1] * w[0]
+        x1, x2 = x[1], x[2]
+        x[1] = c[2] * x1 + c[3] * x2 + c[6] * w[1]
+        x[2] = c[4] * x1 + c[5] * x2 + c[7] * w[1] + c[8] * w[2]
+        x3, x4 = x[3], x[4]
+        x[3] = c[11] * x3 + c[12] * x4 + c[15] * w[3]
+        x[4] = c[13] * x3 + c[14] * x4 + c[16] * w[3] + c[17] * w[4]
+        self._update_gust()
+
+
+class WindSum:
+    """Sum of components; itself a WindField. An empty sum is still air."""
+
+    def __init__(self, components: Sequence[Any] = ()) -> None:
+        self.components = tuple(components)
+
+    def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
+        x = y = z = 0.0
+        for c in self.components:
+            v = c.velocity_ned_m_s(t_s, pos_ned_m)
+            x += v[0]
+            y += v[1]
+            z += v[2]
+        return (x, y, z)
+
+    def velocities_ned_m_s(self, t_s: float, points: Sequence[Sequence[float]]) -> list[list[float]]:
+        comps = self.components
+        if not comps:
+            return [[0.0, 0.0, 0.0] for _ in points]
+        out = comps[0].velocities_ned_m_s(t_s, points)
+        for c in comps[1:]:
+            for acc, v in zip(out, c.velocities_ned_m_s(t_s, points)):
+                acc[0] += v[0]
+                acc[1] += v[1]
+                acc[2] += v[2]
+        return out
+
+    def advance(self, t_s: float, dt_s: float) -> None:
+        for c in self.components:
+            c.advance(t_s, dt_s)
+
+
+@dataclass
+class World:
+    """A loaded world: name (file stem), air density (kg/m^3), the summed wind, its file."""
+
+    name: str
+    air_density_kg_m3: float
+    wind: WindSum
+    path: str
+    description: str = ""
+    components_spec: list[dict] = field(default_factory=list)   # the validated YAML entries
+
+
+# ---- loading and validation ------------------------------------------------------------------
+
+_TOP_KEYS = {"air_density_kg_m3", "wind", "description"}
+_COMPONENT_KEYS = {
+    "uniform": ({"type", "velocity_ned_m_s"}, {"time_profile"}),
+    "jet": (
+        {"type", "exit_center_ned_m", "direction_ned", "exit_diameter_m", "exit_speed_m_s", "turbulence_intensity"},
+        {"blocked_sector_deg", "turbulence_time_scale_s", "time_profile"},
+    ),
+    "dryden": (
+        {"type", "mean_wind_ned_m_s", "intensity_m_s", "scale_length_m"},
+        {"spec", "reference_speed_m_s", "time_profile"},
+    ),
+}
+_PROFILE_KEYS = {
+    "constant": ({"kind"}, set()),
+    "step": ({"kind", "at_s", "scale_after"}, set()),
+    "ramp": ({"kind", "from_s", "to_s", "scale_after"}, set()),
+    "sine": ({"kind", "period_s", "amplitude"}, set()),
+}
+MAX_TURBULENCE_INTENSITY = 0.5
+MAX_AIR_DENSITY_KG_M3 = 2.0   # well above any atmospheric value
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+class _Checker:
+    def __init__(self, file: str) -> None:
+        self.file = file
+
+    def fail(self, key: str, problem: str) -> WorldError:
+        return WorldError(self.file, key, problem)
+
+    def number(self, d: Mapping, key: str, path: str, *, gt: float | None = None, ge: float | None = None,
+               lt: float | None = None, le: float | None = None) -> float:
+        v = d[key]
+        where = f"{path}.{key}" if path else key
+        if not _is_num(v):
+            raise self.fail(where, f"must be a finite number, got {v!r}")
+        v = float(v)
+        if gt is not None and not v > gt:
+            raise self.fail(where, f"must be > {gt:g}, got {v:g}")
+        if ge is not None and not v >= ge:
+            raise self.fail(where, f"must be >= {ge:g}, got {v:g}")
+        if lt is not None and not v < lt:
+            raise self.fail(where, f"must be < {lt:g}, got {v:g}")
+        if le is not None and not v <= le:
+            raise self.fail(where, f"must be <= {le:g}, got {v:g}")
+        return v
+
+    def vec3(self, d: Mapping, key: str, path: str) -> tuple[float, float, float]:
+        v = d[key]
+        where = f"{path}.{key}" if path else key
+        if not isinstance(v, (list, tuple)) or len(v) != 3 or not all(_is_num(x) for x in v):
+            raise self.fail(where, f"must be a list of 3 finite numbers, got {v!r}")
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    def keys(self, d: Any, required: set, optional: set, path: str) -> None:
+        if not isinstance(d, Mapping):
+            raise self.fail(path, f"must be a mapping, got {type(d).__name__}")
+        for k in d:
+            if k not in required and k not in optional:
+                raise self.fail(f"{path}.{k}" if path else str(k),
+                                "unknown key (allowed: " + ", ".join(sorted(required | optional)) + ")")
+        for k in sorted(required):
+            if k not in d:
+                raise self.fail(f"{path}.{k}" if path else k, "missing")
+
+
+def _parse_profile(ck: _Checker, d: Any, path: str) -> TimeProfile:
+    if not isinstance(d, Mapping):
+        raise ck.fail(path, f"must be a mapping with 'kind', got {d!r}")
+    kind = d.get("kind")
+    if kind not in _PROFILE_KEYS:
+        raise ck.fail(f"{path}.kind", f"must be one of {', '.join(_PROFILE_KEYS)}, got {kind!r}")
+    req, opt = _PROFILE_KEYS[kind]
+    ck.keys(d, req, opt, path)
+    if kind == "constant":
+        return TimeProfile()
+    if kind == "step":
+        return TimeProfile(kind="step", at_s=ck.number(d, "at_s", path, ge=0.0),
+                           scale_after=ck.number(d, "scale_after", path, ge=0.0))
+    if kind == "ramp":
+        f = ck.number(d, "from_s", path, ge=0.0)
+        t = ck.number(d, "to_s", path, gt=f)
+        return TimeProfile(kind="ramp", from_s=f, to_s=t, scale_after=ck.number(d, "scale_after", path, ge=0.0))
+    return TimeProfile(kind="sine", period_s=ck.number(d, "period_s", path, gt=0.0),
+                       amplitude=ck.number(d, "amplitude", path, ge=0.0, le=1.0))
+
+
+def _parse_component(ck: _Checker, d: Any, path: str, seed_seq: np.random.SeedSequence) -> Any:
+    if not isinstance(d, Mapping):
+        raise ck.fail(path, f"must be a mapping with 'type', got {d!r}")
+    typ = d.get("type")
+    if typ not in _COMPONENT_KEYS:
+        raise ck.fail(f"{path}.type", f"must be one of {', '.join(_COMPONENT_KEYS)}, got {typ!r}")
+    req, opt = _COMPONENT_KEYS[typ]
+    ck.keys(d, req, opt, path)
+    profile = _parse_profile(ck, d["time_profile"], f"{path}.time_profile") if "time_profile" in d else CONSTANT_PROFILE
+    if typ == "uniform":
+        return UniformWind(ck.vec3(d, "velocity_ned_m_s", path), profile)
+    if typ == "jet":
+        direction = ck.vec3(d, "direction_ned", path)
+        norm = math.sqrt(sum(v * v for v in direction))
+        if abs(norm - 1.0) > 1e-3:
+            raise ck.fail(f"{path}.direction_ned", f"must be a unit vector (norm {norm:.4f})")
+        blocked = None
+        if "blocked_sector_deg" in d:
+            b = d["blocked_sector_deg"]
+            where = f"{path}.blocked_sector_deg"
+            if not isinstance(b, (list, tuple)) or len(b) != 2 or not all(_is_num(x) for x in b):
+                raise ck.fail(where, f"must be [from_deg, to_deg], got {b!r}")
+            length = (float(b[1]) - float(b[0])) % 360.0
+            if not 0.0 < length < 360.0:
+                raise ck.fail(where, f"must span more than 0 and less than 360 deg, got {list(b)!r}")
+            blocked = (float(b[0]), float(b[1]))
+        tts = ck.number(d, "turbulence_time_scale_s", path, gt=0.0) if "turbulence_time_scale_s" in d else None
+        return RoundJet(
+            exit_center_ned_m=ck.vec3(d, "exit_center_ned_m", path),
+            direction_ned=direction,
+            exit_diameter_m=ck.number(d, "exit_diameter_m", path, gt=0.0),
+            exit_speed_m_s=ck.number(d, "exit_speed_m_s", path, gt=0.0),
+            turbulence_intensity=ck.number(d, "turbulence_intensity", path, ge=0.0, le=MAX_TURBULENCE_INTENSITY),
+            blocked_sector_deg=blocked,
+            turbulence_time_scale_s=tts,
+            time_profile=profile,
+            seed_seq=seed_seq,
+        )
+    spec = d.get("spec", "mil_f_8785c")
+    if spec not in DRYDEN_SPECS:
+        raise ck.fail(f"{path}.spec", f"must be one of {', '.join(DRYDEN_SPECS)}, got {spec!r}")
+    ref = ck.number(d, "reference_speed_m_s", path, gt=0.0) if "reference_speed_m_s" in d else None
+    return DrydenWind(
+        mean_wind_ned_m_s=ck.vec3(d, "mean_wind_ned_m_s", path),
+        intensity_m_s=ck.number(d, "intensity_m_s", path, ge=0.0),
+        scale_length_m=ck.number(d, "scale_length_m", path, gt=0.0),
+        spec=spec,
+        reference_speed_m_s=ref,
+        time_profile=profile,
+        seed_seq=seed_seq,
+    )
+
+
+def world_names() -> list[str]:
+    """Names of the packaged worlds (files in sitl_vehicle/worlds)."""
+    try:
+        return sorted(f[:-5] for f in os.listdir(WORLDS_DIR) if f.endswith(".yaml"))
+    except OSError:
+        return []
+
+
+def resolve_world_path(name_or_path: str) -> str:
+    """A packaged world name ('jet') or a path to a YAML file -> the file path."""
+    looks_like_path = (os.sep in name_or_path or "/" in name_or_path
+                       or name_or_path.endswith((".yaml", ".yml")) or os.path.isfile(name_or_path))
+    if looks_like_path:
+        return name_or_path
+    return os.path.join(WORLDS_DIR, name_or_path + ".yaml")
+
+
+def parse_world(data: Any, file: str, name: str, seed: int = 0) -> World:
+    """Validate a world mapping (already read from YAML) and build it; errors name file and key."""
+    ck = _Checker(file)
+    if not isinstance(data, Mapping):
+        raise ck.fail("<top level>", "must be a mapping with air_density_kg_m3 and wind")
+    ck.keys(data, {"air_density_kg_m3", "wind"}, {"description"}, "")
+    rho = ck.number(data, "air_density_kg_m3", "", gt=0.0, le=MAX_AIR_DENSITY_KG_M3)
+    desc = data.get("description", "")
+    if not isinstance(desc, str):
+        raise ck.fail("description", f"must be a string, got {desc!r}")
+    comps_raw = data["wind"]
+    if comps_raw is None:
+        comps_raw = []
+    if not isinstance(comps_raw, list):
+        raise ck.fail("wind", f"must be a list of components, got {type(comps_raw).__name__}")
+    children = np.random.SeedSequence(int(seed)).spawn(len(comps_raw))
+    comps = [_parse_component(ck, c, f"wind[{i}]", children[i]) for i, c in enumerate(comps_raw)]
+    return World(name=name, air_density_kg_m3=rho, wind=WindSum(comps), path=file, description=desc,
+                 components_spec=[dict(c) for c in comps_raw])
+
+
+def load_world(name_or_path: str, seed: int = 0) -> World:
+    """Load a packaged world by name ('still', 'jet', 'complex', 'unsteady_jet', ...) or a YAML path.
+
+    ``seed`` seeds every turbulence component (each gets its own stream spawned from it), so
+    the same seed reproduces the same turbulence. Raises WorldError(file, key, problem).
+    """
+    path = resolve_world_path(name_or_path)
+    if not os.path.isfile(path):
+        raise WorldError(path, "<file>", "no such world file (packaged worlds: " + ", ".join(world_names()) + ")")
+    try:
+        with open(path, "r", encoding="utf-8") as fh:
+            data = yaml.load(fh, Loader=YamlLoader)
+    except OSError as exc:
+        raise WorldError(path, "<file>", f"cannot read: {exc.strerror or exc}") from exc
+    except yaml.YAMLError as exc:
+        raise WorldError(path, "<file>", f"not valid YAML: {exc}") from exc
+    name = os.path.splitext(os.path.basename(path))[0]
+    return parse_world(data, path, name, seed)
