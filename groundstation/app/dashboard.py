@@ -103,6 +103,15 @@ def _vec_cells(v: Sequence[float] | None, fmt: str = "+.3f") -> list[str]:
     return [format(x, fmt) for x in v]
 
 
+def error_of(status: FlightStatus) -> float | None:
+    """|p - p_ref| (m): the snapshot's ``error_m``, or computed from position and reference."""
+    if status.error_m is not None:
+        return status.error_m
+    if status.pos_ned_m is None or status.ref_ned_m is None:
+        return None
+    return _norm(tuple(p - r for p, r in zip(status.pos_ned_m, status.ref_ned_m)))
+
+
 def _error_style(error_m: float | None, limit_m: float | None) -> str:
     if error_m is None or limit_m is None or limit_m <= 0:
         return "bold"
@@ -237,7 +246,7 @@ def _tracking_lines(status: FlightStatus) -> list[Text]:
     err = None
     if status.pos_ned_m is not None and status.ref_ned_m is not None:
         err = tuple(p - r for p, r in zip(status.pos_ned_m, status.ref_ned_m))
-    error_m = status.error_m if status.error_m is not None else _norm(err)
+    error_m = error_of(status)
     error = _vec_line("error", err, "no position yet", "m", _error_style(error_m, status.max_tracking_error_m),
                       norm=error_m)
     if status.max_tracking_error_m is not None and err is not None:
@@ -408,7 +417,7 @@ class LiveDashboard:
 def status_line(status: FlightStatus) -> str:
     """PlainProgress's periodic line: time, phase, error, running RMSE of the leg, |fd|, map size."""
     leg = status.phase if status.phase in LEGS else None
-    parts = [f"t {status.t_s:8.2f} s", f"{status.phase:<8}", f"err {_num(status.error_m, '.3f')} m"]
+    parts = [f"t {status.t_s:8.2f} s", f"{status.phase:<8}", f"err {_num(error_of(status), '.3f')} m"]
     if leg is not None:
         parts.append(f"rmse {_num(status.leg_rmse_m.get(leg), '.3f')} m")
     parts.append(f"|fd| {_num(_norm(status.fd_est_ned_n), '.3f')} N")

@@ -311,7 +311,7 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
             keep = np.linalg.norm(f[:, :2], axis=1) >= 0.01 * max_f
             p, f = p[keep], f[keep]
             q = ax.quiver(p[:, 1], p[:, 0], f[:, 1], f[:, 0], color=colour, angles="xy", scale_units="xy",
-                          scale=scale, width=0.004, alpha=0.85, label=label, zorder=3)
+                          scale=scale, width=0.004, label=label, zorder=3)
         key_n = _nice(max_f / 2) if max_f > 0 else 0.1
         ax.quiverkey(q, 0.86, 0.06, key_n, f"{key_n:g} N", labelpos="E", coordinates="axes",
                      fontproperties={"size": 8})

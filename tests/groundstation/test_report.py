@@ -1,0 +1,105 @@
+"""The end-of-flight summary, `gcs report RUN_DIR` and `gcs map show MAP.npz` on a synthetic run."""
+
+import io
+
+import numpy as np
+import pytest
+from rich.console import Console
+
+from groundstation.app import report
+from synthetic_run import OUTBOUND_RMSE_M, RETURN_MAX_M, RETURN_RMSE_M, make_run
+
+
+def _console():
+    buf = io.StringIO()
+    return Console(file=buf, width=160), buf
+
+
+def test_summary_has_leg_figures_durations_and_files(tmp_path):
+    run = make_run(tmp_path / "run")
+    console, buf = _console()
+    report.print_summary(run, console)
+    out = buf.getvalue()
+    assert f"{OUTBOUND_RMSE_M:.4f}" in out and "0.0300" in out  # outbound RMSE and max: 0.03 m
+    assert f"{RETURN_RMSE_M:.4f}" == "0.0316" and "0.0316" in out  # sqrt(0.001) = 0.0316
+    assert f"{RETURN_MAX_M:.4f}" in out
+    assert "1.02" in out and "0.20" in out  # 51 and 10 ticks of 20 ms
+    assert "outbound 1.02 s" in out and "hold 0.20 s" in out and "flight 1.82 s (91 ticks)" in out
+    assert "not aborted" in out
+    for name in ("flight.csv", "report.json", "map.npz"):
+        assert str(run / name) in out
+
+
+def test_summary_shows_abort_reason(tmp_path):
+    run = make_run(tmp_path / "run", aborted=True)
+    console, buf = _console()
+    report.print_summary(run, console)
+    assert "ABORTED: tracking error 0.7 m > 0.6 m" in buf.getvalue()
+
+
+def test_report_command_rebuilds_plots(tmp_path):
+    run = make_run(tmp_path / "run")
+    console, buf = _console()
+    assert report.report_command(run, console) == 0
+    for name in ("error.png", "force.png", "topview.png"):
+        assert (run / "plots" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert str(run / "plots" / name) in buf.getvalue()
+
+
+def test_report_command_notes_what_it_skipped(tmp_path):
+    run = make_run(tmp_path / "run", with_true=False, with_map=False)
+    console, buf = _console()
+    assert report.report_command(run, console) == 0
+    assert "note: topview.png: no map.npz" in buf.getvalue()
+
+
+@pytest.mark.parametrize("damage, needle", [
+    (lambda run: (run / "report.json").unlink(), "report.json: no such file"),
+    (lambda run: (run / "report.json").write_text("{not json"), "report.json: not valid JSON"),
+    (lambda run: (run / "flight.csv").unlink(), "flight.csv: no such file"),
+    (lambda run: (run / "flight.csv").write_text("t_s,phase\n0,outbound\n"), "flight.csv: missing column"),
+    (lambda run: (run / "map.npz").write_bytes(b"garbage"), "map.npz: not a .npz map"),
+])
+def test_report_command_exits_2_naming_the_file(tmp_path, capsys, damage, needle):
+    run = make_run(tmp_path / "run")
+    damage(run)
+    console, _ = _console()
+    assert report.report_command(run, console) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_report_command_on_missing_directory(tmp_path, capsys):
+    assert report.report_command(tmp_path / "nope") == 2
+    assert "nope: no such run directory" in capsys.readouterr().err
+
+
+def test_map_show_prints_contents_and_draws_beside_the_map(tmp_path):
+    run = make_run(tmp_path / "run")
+    console, buf = _console()
+    assert report.map_show_command(run / "map.npz", console) == 0
+    out = buf.getvalue()
+    assert "51 samples" in out
+    assert "time 0.20 .. 1.20 s" in out  # 0.2 s + 50 * 20 ms
+    assert "-1.000" in out and "+1.000" in out  # east extent
+    assert "+0.100" in out and "+0.300" in out and "+0.200" in out  # force north min, max, mean
+    assert "torque z" in out and "+0.001" in out
+    assert "rate_hz=50" in out
+    png = run / "map.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"drawn to {png}" in out
+
+
+@pytest.mark.parametrize("content, needle", [
+    (None, "no such file"),
+    (b"garbage", "not a .npz map"),
+    ("no_force", "missing array 'force_ned_n'"),
+])
+def test_map_show_exits_2_naming_the_file(tmp_path, capsys, content, needle):
+    path = tmp_path / "map.npz"
+    if content == "no_force":
+        np.savez(path, pos_ned_m=np.zeros((2, 3)))
+    elif content is not None:
+        path.write_bytes(content)
+    assert report.map_show_command(path) == 2
+    err = capsys.readouterr().err
+    assert str(path) in err and needle in err
