@@ -31,7 +31,7 @@ from sitl_vehicle.physics.wind import World
 MAX_SUBSTEP_S = 0.0025   # the 2 ms vehicle step is integrated in one piece (docs/physics.md "Integration")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StepInfo:
     """What happened during one step (evaluated on the state at the start of the step).
 
@@ -106,16 +106,17 @@ class Quadrotor:
         """
         if not dt_s > 0.0:
             raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
-        if len(motor_cmd_n) != 4:
-            raise ValueError(f"motor_cmd_n must have 4 entries, got {len(motor_cmd_n)}")
         tmax = self._tmax
-        cmd = []
-        for c in motor_cmd_n:
-            if not c > 0.0:          # also catches NaN
-                c = 0.0
-            elif c > tmax:
-                c = tmax
-            cmd.append(c)
+        try:
+            c1, c2, c3, c4 = motor_cmd_n
+        except (TypeError, ValueError):
+            raise ValueError(f"motor_cmd_n must be 4 thrusts in N, got {motor_cmd_n!r}") from None
+        # Clip to [0, tmax]; "not c > 0" also maps NaN to 0.
+        c1 = 0.0 if not c1 > 0.0 else (tmax if c1 > tmax else c1)
+        c2 = 0.0 if not c2 > 0.0 else (tmax if c2 > tmax else c2)
+        c3 = 0.0 if not c3 > 0.0 else (tmax if c3 > tmax else c3)
+        c4 = 0.0 if not c4 > 0.0 else (tmax if c4 > tmax else c4)
+        cmd = (c1, c2, c3, c4)
         if dt_s <= MAX_SUBSTEP_S:
             info = self._substep(t_s, dt_s, cmd)
         else:
@@ -127,7 +128,7 @@ class Quadrotor:
         self.last_info = info
         return info
 
-    def _substep(self, t_s: float, dt: float, cmd: list[float]) -> StepInfo:
+    def _substep(self, t_s: float, dt: float, cmd: tuple[float, float, float, float]) -> StepInfo:
         pos = self.pos_ned_m
         vel = self.vel_ned_m_s
         q = self.q_wxyz
@@ -146,55 +147,71 @@ class Quadrotor:
         r10 = 2.0 * (xy + sz); r11 = 1.0 - 2.0 * (xx + zz); r12 = 2.0 * (yz - sx)
         r20 = 2.0 * (xz - sy); r21 = 2.0 * (yz + sx); r22 = 1.0 - 2.0 * (xx + yy)
 
-        rotors = self._rotors
+        (ax1, ay1, az1), (ax2, ay2, az2), (ax3, ay3, az3), (ax4, ay4, az4) = self._rotors
         # Wind at the four rotor hubs and the centre.
-        pts = [
-            (px + r00 * rx + r01 * ry + r02 * rz, py + r10 * rx + r11 * ry + r12 * rz, pz + r20 * rx + r21 * ry + r22 * rz)
-            for rx, ry, rz in rotors
-        ]
-        pts.append((px, py, pz))
+        pts = (
+            (px + r00 * ax1 + r01 * ay1 + r02 * az1, py + r10 * ax1 + r11 * ay1 + r12 * az1, pz + r20 * ax1 + r21 * ay1 + r22 * az1),
+            (px + r00 * ax2 + r01 * ay2 + r02 * az2, py + r10 * ax2 + r11 * ay2 + r12 * az2, pz + r20 * ax2 + r21 * ay2 + r22 * az2),
+            (px + r00 * ax3 + r01 * ay3 + r02 * az3, py + r10 * ax3 + r11 * ay3 + r12 * az3, pz + r20 * ax3 + r21 * ay3 + r22 * az3),
+            (px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4),
+            (px, py, pz),
+        )
         batch = self._wind_batch
         if batch is not None:
-            winds = batch(t_s, pts)
+            w1, w2, w3, w4, w5 = batch(t_s, pts)
         else:
             one = self._wind_one
-            winds = [one(t_s, p_) for p_ in pts]
+            w1, w2, w3, w4, w5 = [one(t_s, p_) for p_ in pts]
 
         kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
-        fx = fy = fz = 0.0       # aerodynamic force, FRD
-        tx = ty = tz = 0.0       # aerodynamic torque, FRD
-        t_sum = 0.0
-        mx = my = 0.0            # motor thrust torque (x, y)
-        mz = 0.0                 # motor reaction torque / k_m
-        spin = self._spin
-        for i in range(4):
-            rx, ry, rz = rotors[i]
-            w = winds[i]
-            ax, ay, az = vx - w[0], vy - w[1], vz - w[2]
-            # R^T (v - w) + omega x r
-            bx = r00 * ax + r10 * ay + r20 * az + (wy * rz - wz * ry)
-            by = r01 * ax + r11 * ay + r21 * az + (wz * rx - wx * rz)
-            bz = r02 * ax + r12 * ay + r22 * az + (wx * ry - wy * rx)
-            ti = thr[i]
-            speed = math.sqrt(ti * inv_k_eta) if ti > 0.0 else 0.0
-            f1 = -kd * speed * bx
-            f2 = -kd * speed * by
-            f3 = -kz * speed * bz
-            fx += f1; fy += f2; fz += f3
-            tx += ry * f3 - rz * f2
-            ty += rz * f1 - rx * f3
-            tz += rx * f2 - ry * f1
-            t_sum += ti
-            mx -= ry * ti
-            my += rx * ti
-            mz += spin[i] * ti
+        t1, t2, t3, t4 = thr
+        sqrt = math.sqrt
+        # Rotor speeds from thrust, W = sqrt(T / k_eta).
+        o1 = sqrt(t1 * inv_k_eta) if t1 > 0.0 else 0.0
+        o2 = sqrt(t2 * inv_k_eta) if t2 > 0.0 else 0.0
+        o3 = sqrt(t3 * inv_k_eta) if t3 > 0.0 else 0.0
+        o4 = sqrt(t4 * inv_k_eta) if t4 > 0.0 else 0.0
+        # Air velocity relative to each rotor in FRD: R^T (v - w_i) + omega x r_i; then
+        # F_i = -W_i (k_d b_x, k_d b_y, k_z b_z).
+        dx_, dy_, dz_ = vx - w1[0], vy - w1[1], vz - w1[2]
+        k = -kd * o1
+        f1x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az1 - wz * ay1)
+        f1y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax1 - wx * az1)
+        f1z = -kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
+        dx_, dy_, dz_ = vx - w2[0], vy - w2[1], vz - w2[2]
+        k = -kd * o2
+        f2x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az2 - wz * ay2)
+        f2y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax2 - wx * az2)
+        f2z = -kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
+        dx_, dy_, dz_ = vx - w3[0], vy - w3[1], vz - w3[2]
+        k = -kd * o3
+        f3x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az3 - wz * ay3)
+        f3y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax3 - wx * az3)
+        f3z = -kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
+        dx_, dy_, dz_ = vx - w4[0], vy - w4[1], vz - w4[2]
+        k = -kd * o4
+        f4x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az4 - wz * ay4)
+        f4y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax4 - wx * az4)
+        f4z = -kz * o4 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay4 - wy * ax4)
+        fx = f1x + f2x + f3x + f4x
+        fy = f1y + f2y + f3y + f4y
+        fz = f1z + f2z + f3z + f4z
+        # Aerodynamic torque sum r_i x F_i.
+        tx = (ay1 * f1z - az1 * f1y) + (ay2 * f2z - az2 * f2y) + (ay3 * f3z - az3 * f3y) + (ay4 * f4z - az4 * f4y)
+        ty = (az1 * f1x - ax1 * f1z) + (az2 * f2x - ax2 * f2z) + (az3 * f3x - ax3 * f3z) + (az4 * f4x - ax4 * f4z)
+        tz = (ax1 * f1y - ay1 * f1x) + (ax2 * f2y - ay2 * f2x) + (ax3 * f3y - ay3 * f3x) + (ax4 * f4y - ay4 * f4x)
+        # Motor thrust torques r_i x (-T_i e_z) = (-y_i T_i, x_i T_i, 0) and reaction k_m s_i T_i.
+        t_sum = t1 + t2 + t3 + t4
+        mx = -(ay1 * t1 + ay2 * t2 + ay3 * t3 + ay4 * t4)
+        my = ax1 * t1 + ax2 * t2 + ax3 * t3 + ax4 * t4
+        s1, s2, s3, s4 = self._spin
+        mz = s1 * t1 + s2 * t2 + s3 * t3 + s4 * t4
         # Parasitic body drag with the wind at the centre.
-        w = winds[4]
-        ax, ay, az = vx - w[0], vy - w[1], vz - w[2]
+        ax, ay, az = vx - w5[0], vy - w5[1], vz - w5[2]
         bx = r00 * ax + r10 * ay + r20 * az
         by = r01 * ax + r11 * ay + r21 * az
         bz = r02 * ax + r12 * ay + r22 * az
-        vmag = math.sqrt(bx * bx + by * by + bz * bz)
+        vmag = sqrt(bx * bx + by * by + bz * bz)
         cx, cy, cz = self._cda
         fx -= cx * vmag * bx
         fy -= cy * vmag * by
@@ -247,8 +264,11 @@ class Quadrotor:
             self._alpha = 1.0 - math.exp(-dt / self._tau_m)
             self._alpha_dt = dt
         a = self._alpha
-        for i in range(4):
-            thr[i] += a * (cmd[i] - thr[i])
+        c1, c2, c3, c4 = cmd
+        thr[0] = t1 + a * (c1 - t1)
+        thr[1] = t2 + a * (c2 - t2)
+        thr[2] = t3 + a * (c3 - t3)
+        thr[3] = t4 + a * (c4 - t4)
 
         if npz >= 0.0:
             # Ground contact: the legs stop all motion; the vehicle settles level, keeping its yaw.

@@ -32,6 +32,7 @@ JET_DECAY_CONSTANT_B = 5.8          # u_c/U0 = B D/(x - x0); Hussein, Capp & Geo
 JET_SPREAD_RATE_S = 0.094           # r_half = S (x - x0); Hussein, Capp & George 1994 (LDA)
 JET_POTENTIAL_CORE_DIAMETERS = 6.0  # centreline keeps the exit speed to x = 6 D (REFERENCES; Pope 2000 ch. 5)
 LN2 = math.log(2.0)
+_TWO_PI = 2.0 * math.pi
 
 # ---- Dryden constants (docs/physics.md "Dryden turbulence") -------------------------------------
 FT_PER_M = 1.0 / 0.3048
@@ -236,6 +237,8 @@ class RoundJet(_Advancing):
             self._block_start_rad = 0.0
             self._block_len_rad = 0.0
             self.blocked_fraction = 0.0
+        self._open_fraction = 1.0 - self.blocked_fraction
+        self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
         self._noise = _NormalStream(seed_seq or np.random.SeedSequence(0), 3)
         r0 = self._noise.row()
@@ -289,25 +292,37 @@ class RoundJet(_Advancing):
             lam = 0.0
         else:
             w = JET_SPREAD_RATE_S * (x - self.virtual_origin_m)
-            lam = min((x - xp) / xp, 1.0)
+            lam = (x - xp) / xp
+            if lam >= 1.0:
+                return self._far_open
         L = self._block_len_rad
-        two_pi = 2.0 * math.pi
-        phi = (angle - self._block_start_rad) % two_pi
         if r * math.pi <= w:
-            open_near = 1.0 - self.blocked_fraction
+            open_near = self._open_fraction
         else:
+            phi = (angle - self._block_start_rad) % _TWO_PI
             half = w / r
             if half < 1e-9:
                 open_near = 0.0 if 0.0 < phi < L else 1.0
             else:
-                lo, hi = phi - half, phi + half
-                blocked = (max(0.0, min(hi, L) - max(lo, 0.0))
-                           + max(0.0, min(hi, two_pi + L) - max(lo, two_pi))
-                           + max(0.0, min(hi, L - two_pi) - max(lo, -two_pi)))
+                lo = phi - half
+                hi = phi + half
+                # Overlap of [lo, hi] with the sector [0, L] and its images at +-2 pi.
+                blocked = 0.0
+                a = hi if hi < L else L
+                b = lo if lo > 0.0 else 0.0
+                if a > b:
+                    blocked += a - b
+                if hi > _TWO_PI:
+                    a = hi if hi < _TWO_PI + L else _TWO_PI + L
+                    if a > _TWO_PI:
+                        blocked += a - (lo if lo > _TWO_PI else _TWO_PI)
+                if lo < L - _TWO_PI:
+                    b = lo if lo > -_TWO_PI else -_TWO_PI
+                    blocked += (hi if hi < L - _TWO_PI else L - _TWO_PI) - b
                 open_near = 1.0 - blocked / (2.0 * half)
         if lam <= 0.0:
             return open_near
-        return (1.0 - lam) * open_near + lam * math.sqrt(1.0 - self.blocked_fraction)
+        return (1.0 - lam) * open_near + lam * self._far_open
 
     # -- WindField -----------------------------------------------------------------------------
     def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
@@ -325,6 +340,14 @@ class RoundJet(_Advancing):
         blocked = self._block_len_rad > 0.0
         e1 = self.angle_ref_e1
         e2 = self.angle_ref_e2
+        xp = self.core_length_m
+        U0 = self.exit_speed_m_s
+        R = 0.5 * self.exit_diameter_m
+        bp = self.core_end_half_width_m
+        x0 = self.virtual_origin_m
+        far_k = U0 * JET_DECAY_CONSTANT_B * self.exit_diameter_m
+        exp = math.exp
+        sqrt = math.sqrt
         out = []
         for p in points:
             px, py, pz = p[0] - cx, p[1] - cy, p[2] - cz
@@ -333,9 +356,21 @@ class RoundJet(_Advancing):
                 out.append([0.0, 0.0, 0.0])
                 continue
             rx, ry, rz = px - x * dx, py - x * dy, pz - x * dz
-            r = math.sqrt(rx * rx + ry * ry + rz * rz)
-            u = self._profile(x, r)
-            if blocked and u > 0.0:
+            r = sqrt(rx * rx + ry * ry + rz * rz)
+            # Same as _profile(x, r), inlined for the hot path.
+            if x < xp:
+                sx = x / xp
+                r_core = R * (1.0 - sx)
+                if r <= r_core:
+                    u = U0
+                else:
+                    q = (r - r_core) / (sx * bp)
+                    u = U0 * exp(-LN2 * q * q)
+            else:
+                xv = x - x0
+                q = r / (JET_SPREAD_RATE_S * xv)
+                u = far_k / xv * exp(-LN2 * q * q)
+            if blocked and u > 1e-12:
                 ang = math.atan2(rx * e2[0] + ry * e2[1] + rz * e2[2], rx * e1[0] + ry * e1[1] + rz * e1[2])
                 u *= self._open_factor(x, r, ang)
             u *= s

@@ -1,0 +1,137 @@
+"""Simulated sensors: a 500 Hz IMU (accelerometer + gyro, FRD) and a 200 Hz motion-capture pose.
+
+Noise is seeded and drawn from pre-generated numpy blocks (refilled every NOISE_BLOCK_ROWS
+samples), so a sample costs a few float operations. Models (docs/physics.md "Sensors"):
+
+    accel = f + b_a + n_a,   gyro = omega + b_g + n_g
+    n ~ N(0, N^2 / dt)                       white noise, N = noise density (per sqrt(Hz))
+    b_{k+1} = phi b_k + sqrt(K^2 tau / 2 (1 - phi^2)) xi,  phi = exp(-dt/tau)
+                                             first-order Gauss-Markov bias: a random walk of
+                                             density K that stays bounded over the correlation time tau
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from sitl_vehicle.params import VehicleParams
+
+NOISE_BLOCK_ROWS = 4096
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+class _Rows:
+    """Seeded standard-normal rows from pre-generated blocks."""
+
+    __slots__ = ("_rng", "_cols", "_rows", "_i")
+
+    def __init__(self, seed: int | Sequence[int], cols: int) -> None:
+        self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+        self._cols = cols
+        self._rows: list[list[float]] = []
+        self._i = 0
+
+    def row(self) -> list[float]:
+        i = self._i
+        if i >= len(self._rows):
+            self._rows = self._rng.standard_normal((NOISE_BLOCK_ROWS, self._cols)).tolist()
+            i = 0
+        self._i = i + 1
+        return self._rows[i]
+
+
+class Imu:
+    """Accelerometer (specific force, FRD, m/s^2) and rate gyro (FRD, rad/s) with white noise
+    and slowly wandering biases. Biases start at zero. Called once per 500 Hz step."""
+
+    def __init__(self, params: VehicleParams, seed: int = 0) -> None:
+        self.params = params
+        self._noise = _Rows([int(seed), 0x1A0], 12)
+        self.accel_bias_frd_m_s2 = [0.0, 0.0, 0.0]
+        self.gyro_bias_frd_rad_s = [0.0, 0.0, 0.0]
+        self._dt = -1.0
+        self._c = (0.0,) * 6
+
+    def _coeffs(self, dt_s: float) -> tuple:
+        p = self.params
+        phi_a = math.exp(-dt_s / p.imu_accel_bias_correlation_time_s)
+        phi_g = math.exp(-dt_s / p.imu_gyro_bias_correlation_time_s)
+        k_a = p.imu_accel_bias_random_walk_m_s3_rthz
+        k_g = p.imu_gyro_bias_random_walk_rad_s2_rthz
+        return (
+            p.imu_accel_noise_density_m_s2_rthz / math.sqrt(dt_s),
+            p.imu_gyro_noise_density_rad_s_rthz / math.sqrt(dt_s),
+            phi_a, math.sqrt(k_a * k_a * 0.5 * p.imu_accel_bias_correlation_time_s * (1.0 - phi_a * phi_a)),
+            phi_g, math.sqrt(k_g * k_g * 0.5 * p.imu_gyro_bias_correlation_time_s * (1.0 - phi_g * phi_g)),
+        )
+
+    def sample(self, t_s: float, dt_s: float, specific_force_frd_m_s2: Sequence[float],
+               rate_frd_rad_s: Sequence[float]) -> tuple[Vec3, Vec3]:
+        """One IMU sample at t_s covering the last dt_s: (accel_frd_m_s2, gyro_frd_rad_s)."""
+        if dt_s != self._dt:
+            self._c = self._coeffs(dt_s)
+            self._dt = dt_s
+        sa, sg, pa, qa, pg, qg = self._c
+        n = self._noise.row()
+        ba = self.accel_bias_frd_m_s2
+        bg = self.gyro_bias_frd_rad_s
+        ba[0] = pa * ba[0] + qa * n[6]
+        ba[1] = pa * ba[1] + qa * n[7]
+        ba[2] = pa * ba[2] + qa * n[8]
+        bg[0] = pg * bg[0] + qg * n[9]
+        bg[1] = pg * bg[1] + qg * n[10]
+        bg[2] = pg * bg[2] + qg * n[11]
+        f = specific_force_frd_m_s2
+        w = rate_frd_rad_s
+        return (
+            (f[0] + ba[0] + sa * n[0], f[1] + ba[1] + sa * n[1], f[2] + ba[2] + sa * n[2]),
+            (w[0] + bg[0] + sg * n[3], w[1] + bg[1] + sg * n[4], w[2] + bg[2] + sg * n[5]),
+        )
+
+
+class MocapPose:
+    """Motion-capture pose: position NED with white noise (mocap_pos_noise_m per axis) and
+    attitude perturbed by a small body-frame rotation (mocap_att_noise_deg per axis).
+    Meant to be sampled at ``rate_hz`` (200 Hz, the paper's position rate); ``due(t_s)`` tells
+    when the next sample is due."""
+
+    def __init__(self, params: VehicleParams, seed: int = 0) -> None:
+        self.params = params
+        self.rate_hz = params.mocap_rate_hz
+        self.period_s = 1.0 / params.mocap_rate_hz
+        self._noise = _Rows([int(seed), 0x30CA], 6)
+        self._sp = params.mocap_pos_noise_m
+        self._sa = math.radians(params.mocap_att_noise_deg)
+        self._next_t_s = 0.0
+
+    def due(self, t_s: float) -> bool:
+        """True once per period: the caller samples when this returns True (1e-9 s tolerance)."""
+        if t_s + 1e-9 >= self._next_t_s:
+            self._next_t_s = max(self._next_t_s + self.period_s, t_s + 0.5 * self.period_s)
+            return True
+        return False
+
+    def sample(self, t_s: float, pos_ned_m: Sequence[float], q_wxyz: Sequence[float]) -> tuple[Vec3, Quat]:
+        """A noisy pose (pos_ned_m, q_wxyz) of the true pose at t_s."""
+        n = self._noise.row()
+        sp, sa = self._sp, self._sa
+        pos = (pos_ned_m[0] + sp * n[0], pos_ned_m[1] + sp * n[1], pos_ned_m[2] + sp * n[2])
+        ex, ey, ez = sa * n[3], sa * n[4], sa * n[5]
+        ang = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if ang > 1e-12:
+            s = math.sin(0.5 * ang) / ang
+            dw, dx, dy, dz = math.cos(0.5 * ang), s * ex, s * ey, s * ez
+        else:
+            dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
+        qw, qx, qy, qz = q_wxyz
+        w = qw * dw - qx * dx - qy * dy - qz * dz
+        x = qw * dx + qx * dw + qy * dz - qz * dy
+        y = qw * dy - qx * dz + qy * dw + qz * dx
+        z = qw * dz + qx * dy - qy * dx + qz * dw
+        inv = 1.0 / math.sqrt(w * w + x * x + y * y + z * z)
+        return pos, (w * inv, x * inv, y * inv, z * inv)
