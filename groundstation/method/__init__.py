@@ -1,0 +1,44 @@
+"""The method, pure math: frames, disturbance estimation, position control, the round-trip
+reference and the disturbance map (no I/O except the map's own file, no clock, no threads).
+
+The defaults of the mission keys ``controller``, ``estimator`` and ``map`` are the named
+constants re-exported here; docs/control.md derives each one.
+"""
+
+from groundstation.method.control import (
+    DEFAULT_KD_S,
+    DEFAULT_KP_S2,
+    DEFAULT_MAX_THRUST_FRACTION,
+    DEFAULT_MAX_TILT_DEG,
+    DEFAULT_MIN_THRUST_FRACTION,
+    AttitudeCommand,
+    ControllerGains,
+    PositionController,
+)
+from groundstation.method.estimation import (
+    DEFAULT_DT_S,
+    DEFAULT_FORCE_CUTOFF_HZ,
+    DEFAULT_MOTOR_TIME_CONSTANT_S,
+    DEFAULT_RESIDUAL_CUTOFF_HZ,
+    DEFAULT_TORQUE_CUTOFF_HZ,
+    ForceEstimator,
+    LowPassFilter,
+    MotorThrustModel,
+    ReturnForceEstimator,
+    TorqueFilter,
+)
+from groundstation.method.reference import (
+    DEFAULT_MAX_ACCEL_M_S2,
+    PHASES,
+    ReferenceSample,
+    RoundTripReference,
+)
+
+__all__ = [
+    "DEFAULT_KD_S", "DEFAULT_KP_S2", "DEFAULT_MAX_THRUST_FRACTION", "DEFAULT_MAX_TILT_DEG",
+    "DEFAULT_MIN_THRUST_FRACTION", "AttitudeCommand", "ControllerGains", "PositionController",
+    "DEFAULT_DT_S", "DEFAULT_FORCE_CUTOFF_HZ", "DEFAULT_MOTOR_TIME_CONSTANT_S",
+    "DEFAULT_RESIDUAL_CUTOFF_HZ", "DEFAULT_TORQUE_CUTOFF_HZ", "ForceEstimator", "LowPassFilter",
+    "MotorThrustModel", "ReturnForceEstimator", "TorqueFilter",
+    "DEFAULT_MAX_ACCEL_M_S2", "PHASES", "ReferenceSample", "RoundTripReference",
+]
