@@ -43,6 +43,8 @@ from sitl_vehicle.physics.wind import World
 __all__ = ["Simulator", "VehicleSnapshot", "CommandOutcome", "PARAM_DESCRIPTIONS", "BATTERY_VOLTAGE_V"]
 
 Vec3 = tuple[float, float, float]
+_ZERO3 = (0.0, 0.0, 0.0)
+_ZERO4 = (0.0, 0.0, 0.0, 0.0)
 
 BATTERY_VOLTAGE_V = 7.9
 """Reported battery voltage, V: a 2S LiPo at rest near full (3.95 V/cell). There is no battery
@@ -168,9 +170,8 @@ class Simulator:
         self.t_s = 0.0
         # first mocap sample at boot initializes the onboard estimate
         d = self.dynamics
-        pos_m, q_m = self._mocap.sample(0.0, tuple(d.pos_ned_m), tuple(d.q_wxyz))
-        self._mocap_pos = tuple(pos_m)
-        self._est = OnboardEstimator(self._mocap_pos, tuple(q_m), dt, self._mocap_dt_s,
+        self._mocap_pos = pos_m, q_m = self._mocap.sample(0.0, tuple(d.pos_ned_m), tuple(d.q_wxyz))
+        self._est = OnboardEstimator(pos_m, q_m, dt, self._mocap_dt_s,
                                      g.att_est_bandwidth_rad_s, g.vel_est_bandwidth_rad_s, params.gravity_m_s2)
         self._accel = (0.0, 0.0, -params.gravity_m_s2)
         self._gyro = (0.0, 0.0, 0.0)
@@ -179,7 +180,7 @@ class Simulator:
         self._true_fd = (0.0, 0.0, 0.0)
         self._true_torque = (0.0, 0.0, 0.0)
         self._motor_cmd = (0.0, 0.0, 0.0, 0.0)
-        self._wrench_prev = (0.0, 0.0, 0.0, 0.0)
+        self._thrust_model_prev = (0.0, 0.0, 0.0, 0.0)
         # setpoint (OFFBOARD) and the target actually tracked
         self._sp_q = (1.0, 0.0, 0.0, 0.0)
         self._sp_thrust_norm = 0.0
@@ -189,7 +190,7 @@ class Simulator:
         self._rate_sp: Vec3 = (0.0, 0.0, 0.0)
         self._collective_n = 0.0
         self._hold_epoch = -1
-        self._com_of_loss_t_s = self._commander.com_of_loss_t_s
+        self._bind_hot_path()
 
     # ---- inputs -----------------------------------------------------------------------------
     def set_attitude_target(self, q_wxyz: Sequence[float] | None, thrust_norm: float,
@@ -306,7 +307,7 @@ class Simulator:
             landed_state = MAV_LANDED_STATE_IN_AIR
         return VehicleSnapshot(
             t_s=self.t_s,
-            pos_ned_m=tuple(self._mocap_pos),
+            pos_ned_m=tuple(self._mocap_pos[0]),
             vel_ned_m_s=tuple(est.vel_ned_m_s),
             q_wxyz=tuple(est.q_wxyz),
             rate_frd_rad_s=tuple(est.rate_frd_rad_s),
@@ -338,56 +339,68 @@ class Simulator:
         )
 
     # ---- the 500 Hz step --------------------------------------------------------------------
+    def _bind_hot_path(self) -> None:
+        """Bound methods of the parts, looked up once (the step is the hot path)."""
+        self._wind_advance = self.world.wind.advance
+        self._dyn_step = self.dynamics.step
+        self._imu_sample = self._imu.sample
+        self._mocap_sample = self._mocap.sample
+        self._est_predict = self._est.predict
+        self._est_correct = self._est.correct
+        self._motor_update = self._motor_model.update
+        self._wrench = self._mixer.wrench
+        self._mix = self._mixer.mix
+        self._obs_update = self._observer.update
+        self._land_update = self._land.update
+        self._cmdr_update = self._commander.update
+        self._rate_setpoint = self._att.rate_setpoint
+        self._torque_setpoint = self._rates.torque_setpoint
+
     def step(self) -> None:
         """Advance one 2 ms step (see the module docstring for the order)."""
         dt = self.DT_S
         k = self._step_index
         t0 = k * dt
-        self.world.wind.advance(t0, dt)
+        self._wind_advance(t0, dt)
         d = self.dynamics
-        info = d.step(t0, dt, self._motor_cmd)
+        cmd = self._motor_cmd
+        info = self._dyn_step(t0, dt, cmd)
         k += 1
         self._step_index = k
-        t = k * dt
-        self.t_s = t
-        accel, gyro = self._imu.sample(t, dt, info.specific_force_frd_m_s2, d.rate_frd_rad_s)
-        self._accel, self._gyro, self._imu_t_s = accel, gyro, t
+        self.t_s = t = k * dt
+        self._accel, self._gyro = accel, gyro = self._imu_sample(t, dt, info.specific_force_frd_m_s2,
+                                                                  d.rate_frd_rad_s)
+        self._imu_t_s = t
         self._on_ground = on_ground = info.on_ground
         self._true_fd = info.true_force_ned_n
         self._true_torque = info.true_torque_frd_nm
         est = self._est
-        est.predict(gyro, accel)
+        self._est_predict(gyro, accel)
         phase = self._mocap_phase + self._mocap_per_step
         if phase >= 1.0 - 1e-9:
             phase -= 1.0
-            pos_m, q_m = self._mocap.sample(t, d.pos_ned_m, d.q_wxyz)
-            self._mocap_pos = pos_m
-            est.correct(pos_m, q_m)
+            self._mocap_pos = pos_m = self._mocap_sample(t, d.pos_ned_m, d.q_wxyz)
+            self._est_correct(pos_m[0], pos_m[1])
         self._mocap_phase = phase
 
-        # torque observer: mean propeller torque over the step that just ended
-        thr = self._motor_model.update(self._motor_cmd)
-        wp = self._wrench_prev
-        wn = self._mixer.wrench(thr)
-        self._wrench_prev = wn
+        # torque observer: mean propeller torque over the step that just ended (motor model)
+        p0, p1, p2, p3 = self._thrust_model_prev
+        self._thrust_model_prev = n0, n1, n2, n3 = self._motor_update(cmd)
+        _, tpx, tpy, tpz = self._wrench((0.5 * (p0 + n0), 0.5 * (p1 + n1), 0.5 * (p2 + n2), 0.5 * (p3 + n3)))
         rate = est.rate_frd_rad_s
-        tau_hat = self._observer.update(rate, (0.5 * (wp[1] + wn[1]), 0.5 * (wp[2] + wn[2]),
-                                               0.5 * (wp[3] + wn[3])))
+        tau_hat = self._obs_update(rate, (tpx, tpy, tpz))
 
         # land detector and commander
         vn, ve, vd = est.vel_ned_m_s
         was_landed = self._land.landed
-        landed = self._land.update(t, on_ground, self._collective_n, math.sqrt(vn * vn + ve * ve + vd * vd))
+        landed = self._land_update(t, on_ground, self._collective_n, math.sqrt(vn * vn + ve * ve + vd * vd))
         if was_landed and not landed:
             self._observer.reset()       # forget the ground-contact torque at lift-off
         c = self._commander
-        c.update(t, landed)
+        self._cmdr_update(t, landed)
 
         if not c.armed:
-            self._motor_cmd = (0.0, 0.0, 0.0, 0.0)
-            self._collective_n = 0.0
-            self._target_thrust_norm = 0.0
-            self._rate_sp = (0.0, 0.0, 0.0)
+            self._idle()
             return
         q_est = est.q_wxyz
         if c.main_mode == MAIN_OFFBOARD:
@@ -397,26 +410,28 @@ class Simulator:
         else:
             if self._hold_epoch != c.mode_epoch:
                 self._hold_epoch = c.mode_epoch
-                self._pos_hold.start(self._mocap_pos, yaw_from_quat(q_est),
+                self._pos_hold.start(self._mocap_pos[0], yaw_from_quat(q_est),
                                      descend=(c.main_mode == MAIN_AUTO and c.sub_mode == SUB_AUTO_LAND))
             if landed and not self._pos_hold.descend:
-                # AUTO.LOITER on the ground: armed, motors at zero thrust (no takeoff in LOITER)
-                self._motor_cmd = (0.0, 0.0, 0.0, 0.0)
-                self._collective_n = 0.0
-                self._target_thrust_norm = 0.0
-                self._rate_sp = (0.0, 0.0, 0.0)
+                self._idle()             # AUTO.LOITER on the ground: armed, zero thrust, no takeoff
                 return
-            q_sp, thrust_norm = self._pos_hold.update(dt, self._mocap_pos, est.vel_ned_m_s, on_ground)
+            q_sp, thrust_norm = self._pos_hold.update(dt, self._mocap_pos[0], est.vel_ned_m_s, on_ground)
             rate_ff = None
-        if q_sp is None:                      # rates-only setpoint
+        if q_sp is None:                 # rates-only setpoint
             rate_sp = rate_ff
             q_sp = q_est
         else:
-            rate_sp = self._att.rate_setpoint(q_est, q_sp, rate_ff)
+            rate_sp = self._rate_setpoint(q_est, q_sp, rate_ff)
         self._target_q = q_sp
         self._target_thrust_norm = thrust_norm
         self._rate_sp = rate_sp
-        torque = self._rates.torque_setpoint(rate, rate_sp, (0.0, 0.0, 0.0) if landed else tau_hat)
-        collective = thrust_norm * self._max_thrust_total_n
-        self._collective_n = collective
-        self._motor_cmd = self._mixer.mix(collective, torque)
+        torque = self._torque_setpoint(rate, rate_sp, _ZERO3 if landed else tau_hat)
+        self._collective_n = collective = thrust_norm * self._max_thrust_total_n
+        self._motor_cmd = self._mix(collective, torque)
+
+    def _idle(self) -> None:
+        """Motors off (disarmed, or armed on the ground in AUTO.LOITER)."""
+        self._motor_cmd = _ZERO4
+        self._collective_n = 0.0
+        self._target_thrust_norm = 0.0
+        self._rate_sp = _ZERO3

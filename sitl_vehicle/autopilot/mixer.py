@@ -108,18 +108,38 @@ class Mixer:
             elif c + lo < 0.0:
                 c = -lo
         u0, u1, u2, u3 = c + r0, c + r1, c + r2, c + r3
-        y0, y1, y2, y3 = (k * tz for k in self._yaw)
+        k0, k1, k2, k3 = self._yaw
+        y0, y1, y2, y3 = k0 * tz, k1 * tz, k2 * tz, k3 * tz
+        # largest s <= 1 with 0 <= u_i + s y_i <= top for every motor (u_i already in range)
         s = 1.0
-        for u, y in ((u0, y0), (u1, y1), (u2, y2), (u3, y3)):
-            if u + s * y > top:
-                s = (top - u) / y
-            elif u + s * y < 0.0:
-                s = -u / y
-        if s < 0.0:   # rounding at the limits
-            s = 0.0
-        self.last_yaw_scale = s
-        return (min(max(u0 + s * y0, 0.0), top), min(max(u1 + s * y1, 0.0), top),
-                min(max(u2 + s * y2, 0.0), top), min(max(u3 + s * y3, 0.0), top))
+        v = u0 + y0
+        if v > top:
+            s = (top - u0) / y0
+        elif v < 0.0:
+            s = -u0 / y0
+        v = u1 + s * y1
+        if v > top:
+            s = (top - u1) / y1
+        elif v < 0.0:
+            s = -u1 / y1
+        v = u2 + s * y2
+        if v > top:
+            s = (top - u2) / y2
+        elif v < 0.0:
+            s = -u2 / y2
+        v = u3 + s * y3
+        if v > top:
+            s = (top - u3) / y3
+        elif v < 0.0:
+            s = -u3 / y3
+        if s < 1.0:
+            if s < 0.0:   # rounding at the limits
+                s = 0.0
+            self.last_yaw_scale = s
+            return (min(max(u0 + s * y0, 0.0), top), min(max(u1 + s * y1, 0.0), top),
+                    min(max(u2 + s * y2, 0.0), top), min(max(u3 + s * y3, 0.0), top))
+        self.last_yaw_scale = 1.0
+        return (u0 + y0, u1 + y1, u2 + y2, u3 + y3)
 
     def wrench(self, thrusts_n: Sequence[float]) -> tuple[float, float, float, float]:
         """(total thrust N, tau_x, tau_y, tau_z N m, FRD) produced by four motor thrusts: B t."""
