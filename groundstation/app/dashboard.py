@@ -19,15 +19,18 @@ shows as a dash or a short note, never as an error.
 from __future__ import annotations
 
 import collections
+import io
 import math
 import threading
 import time
 from typing import Protocol, Sequence
 
-from rich import box
-from rich.console import Console, Group, RenderableType
+from rich.cells import cell_len, set_cell_size
+from rich.console import Console, ConsoleOptions, RenderableType, RenderResult
 from rich.live import Live
-from rich.panel import Panel
+from rich.measure import Measurement
+from rich.segment import Segment
+from rich.style import Style
 from rich.text import Text
 
 from groundstation.app.runlog import LEGS
@@ -112,16 +115,6 @@ def error_of(status: FlightStatus) -> float | None:
     return _norm(tuple(p - r for p, r in zip(status.pos_ned_m, status.ref_ned_m)))
 
 
-def _error_style(error_m: float | None, limit_m: float | None) -> str:
-    if error_m is None or limit_m is None or limit_m <= 0:
-        return "bold"
-    if error_m >= 0.8 * limit_m:
-        return "bold red"
-    if error_m >= 0.5 * limit_m:
-        return "bold yellow"
-    return "bold green"
-
-
 def _fmt_duration(s: float) -> str:
     if s < 0:
         s = 0.0
@@ -156,93 +149,117 @@ def summary_lines(final: FlightStatus) -> list[str]:
 
 # --------------------------------------------------------------------------- the live frame
 #
-# The frame is a stack of ``Text`` lines in fixed-width columns inside one panel, 80 columns
-# wide: plain Text is several times cheaper for rich to lay out than nested tables, and the
-# render runs in a thread that shares the interpreter with the 50 Hz loop (bench/dashboard_jitter.py).
+# The frame is laid out here, not by rich: each line is a list of (text, Style) runs in fixed
+# columns, cropped or padded to the panel's inner width, and yielded as Segments. rich's own
+# layout (Panel, Table, Text wrapping) costs several milliseconds per frame in pure Python, and
+# the frame is drawn by a thread that shares the interpreter lock with the 50 Hz loop: every
+# millisecond spent here is a millisecond the loop may wait (bench/dashboard_jitter.py).
+
+_Run = tuple[str, Style | None]
+_Line = list[_Run]
+
+_S = Style.parse
+BORDER = _S("cyan")
+DIM = _S("dim")
+BOLD = _S("bold")
+GREEN = _S("green")
+BOLD_GREEN = _S("bold green")
+BOLD_RED = _S("bold red")
+BOLD_YELLOW = _S("bold yellow")
+CURRENT_PHASE = _S("bold reverse yellow")
+BAR_DONE = _S("magenta")
+BAR_FULL = _S("green")
+BAR_TODO = _S("grey23")
+TITLE = _S("bold cyan")
+MODE = _S("bold magenta")
 
 _LABEL_W = 16
+_SHORT_W = 9
 _CELL_W = 9
-_COLUMN_HEAD = Text(" " * _LABEL_W + "".join(f"{a:>{_CELL_W}}" for a in _AXES) + f"{'|·|':>{_CELL_W}}", style="dim")
+_COLUMN_HEAD: _Line = [(" " * _LABEL_W + "".join(f"{a:>{_CELL_W}}" for a in _AXES) + f"{'|·|':>{_CELL_W}}", DIM)]
 
 
-def _bar(fraction: float, width: int = BAR_WIDTH) -> Text:
+def _label(text: str, width: int = _LABEL_W, style: Style | None = None) -> _Run:
+    return (f"{text:<{width}}", style)
+
+
+def _bar(fraction: float, width: int = BAR_WIDTH) -> _Line:
     fraction = min(max(fraction, 0.0), 1.0)
     full = int(fraction * width)
-    t = Text("━" * full, style="green" if fraction >= 1.0 else "magenta")
-    t.append("━" * (width - full), style="grey23")
-    return t
+    return [("━" * full, BAR_FULL if fraction >= 1.0 else BAR_DONE), ("━" * (width - full), BAR_TODO)]
 
 
-def _header(status: FlightStatus, stale_s: float | None) -> Text:
-    t = Text()
-    t.append("windback ", style="bold cyan")
-    t.append(status.mission or "(mission)", style="bold")
+def _title(status: FlightStatus, stale_s: float | None) -> _Line:
+    line: _Line = [(" windback ", TITLE), (status.mission or "(mission)", BOLD)]
     if status.return_mode:
-        t.append(" · return ")
-        t.append(status.return_mode, style="bold magenta")
-    t.append(f" · t {status.t_s:.2f} s ", style="bold")
+        line += [(" · return ", None), (status.return_mode, MODE)]
+    line.append((f" · t {status.t_s:.2f} s ", BOLD))
     if stale_s is not None and stale_s >= STATUS_STALE_S:
-        t.append(f" no update for {stale_s:.1f} s ", style="bold red")
-    return t
+        line.append((f" no update for {stale_s:.1f} s ", BOLD_RED))
+    return line
 
 
-_phase_cache: dict[str, Text] = {}
+_phase_cache: dict[str, _Line] = {}
 
 
-def _phase_line(phase: str) -> Text:
+def _phase_line(phase: str) -> _Line:
     cached = _phase_cache.get(phase)
     if cached is not None:
         return cached
-    t = Text(f"{'phase':<{_LABEL_W - 7}}")
+    line: _Line = [_label("phase", _SHORT_W)]
     idx = PHASES.index(phase) if phase in PHASES else (len(PHASES) if phase == "done" else -1)
     for i, name in enumerate(PHASES):
-        if phase == "aborted":
-            style, mark = "dim", ""
+        if phase == "aborted" or i > idx:
+            line.append((name, DIM))
         elif i < idx:
-            style, mark = "green", "✓"
-        elif i == idx:
-            style, mark = "bold reverse yellow", ""
+            line.append((f"✓ {name}", GREEN))
         else:
-            style, mark = "dim", ""
-        t.append(f"{mark}{name}" if not mark else f"{mark} {name}", style=style)
+            line.append((name, CURRENT_PHASE))
         if i < len(PHASES) - 1:
-            t.append(" › ", style="dim")
+            line.append((" › ", DIM))
     if phase not in PHASES:
-        t.append("   ")
-        t.append(phase, style="bold red" if phase == "aborted" else "bold")
-    _phase_cache[phase] = t
-    return t
+        line += [("   ", None), (phase, BOLD_RED if phase == "aborted" else BOLD)]
+    _phase_cache[phase] = line
+    return line
 
 
-def _progress_line(label: str, t_s: float, start_s: float, end_s: float) -> Text:
-    t = Text(f"{label:<{_LABEL_W - 7}}")
+def _progress_line(label: str, t_s: float, start_s: float, end_s: float) -> _Line:
+    line: _Line = [_label(label, _SHORT_W)]
     span = end_s - start_s
     if span <= 0:
-        t.append(_DASH)
-        return t
+        return line + [(_DASH, DIM)]
     done = min(max(t_s - start_s, 0.0), span)
-    t.append_text(_bar(done / span))
-    t.append(f" {100.0 * done / span:3.0f}%  {_fmt_duration(span - done)} left of {_fmt_duration(span)}")
-    return t
+    line += _bar(done / span)
+    line.append((f" {100.0 * done / span:3.0f}%  {_fmt_duration(span - done)} left of {_fmt_duration(span)}", None))
+    return line
 
 
-def _vec_line(label: str, vec: Sequence[float] | None, missing: str, unit: str, norm_style: str = "",
-              norm: float | None = None, show_norm: bool = True) -> Text:
-    t = Text(f"{label:<{_LABEL_W}}")
+def _vec_line(label: str, vec: Sequence[float] | None, missing: str, unit: str, norm_style: Style | None = None,
+              norm: float | None = None, show_norm: bool = True) -> _Line:
+    line: _Line = [_label(label)]
     if vec is None:
-        t.append(missing, style="dim")
-        return t
-    t.append("".join(f"{x:>+{_CELL_W}.3f}" for x in vec))
+        line.append((missing, DIM))
+        return line
+    line.append(("".join(f"{x:>+{_CELL_W}.3f}" for x in vec), None))
     if show_norm:
-        n = _norm(vec) if norm is None else norm
-        t.append(f"{_num(n, '.3f'):>{_CELL_W}}", style=norm_style)
+        line.append((f"{_num(_norm(vec) if norm is None else norm, '.3f'):>{_CELL_W}}", norm_style))
     else:
-        t.append(" " * _CELL_W)
-    t.append(f" {unit}", style="dim")
-    return t
+        line.append((" " * _CELL_W, None))
+    line.append((f" {unit}", DIM))
+    return line
 
 
-def _tracking_lines(status: FlightStatus) -> list[Text]:
+def _error_style(error_m: float | None, limit_m: float | None) -> Style:
+    if error_m is None or limit_m is None or limit_m <= 0:
+        return BOLD
+    if error_m >= 0.8 * limit_m:
+        return BOLD_RED
+    if error_m >= 0.5 * limit_m:
+        return BOLD_YELLOW
+    return BOLD_GREEN
+
+
+def _tracking_lines(status: FlightStatus) -> list[_Line]:
     err = None
     if status.pos_ned_m is not None and status.ref_ned_m is not None:
         err = tuple(p - r for p, r in zip(status.pos_ned_m, status.ref_ned_m))
@@ -250,14 +267,14 @@ def _tracking_lines(status: FlightStatus) -> list[Text]:
     error = _vec_line("error", err, "no position yet", "m", _error_style(error_m, status.max_tracking_error_m),
                       norm=error_m)
     if status.max_tracking_error_m is not None and err is not None:
-        error.append(f"  limit {status.max_tracking_error_m:.2f} m", style="dim")
-    rmse = Text(f"{'RMSE':<{_LABEL_W}}")
+        error.append((f"  limit {status.max_tracking_error_m:.2f} m", DIM))
+    rmse: _Line = [_label("RMSE")]
     for i, leg in enumerate(LEGS):
         if i:
-            rmse.append("   ")
-        rmse.append(f"{leg} ", style="bold" if leg == status.phase else "")
-        rmse.append(f"{_num(status.leg_rmse_m.get(leg), '.3f')} m", style="bold")
-        rmse.append(f" (max {_num(status.leg_max_error_m.get(leg), '.3f')})", style="dim")
+            rmse.append(("   ", None))
+        rmse += [(f"{leg} ", BOLD if leg == status.phase else None),
+                 (f"{_num(status.leg_rmse_m.get(leg), '.3f')} m", BOLD),
+                 (f" (max {_num(status.leg_max_error_m.get(leg), '.3f')})", DIM)]
     return [
         _vec_line("position", status.pos_ned_m, "no position yet", "m", show_norm=False),
         _vec_line("reference", status.ref_ned_m, "no reference yet", "m", show_norm=False),
@@ -266,96 +283,164 @@ def _tracking_lines(status: FlightStatus) -> list[Text]:
     ]
 
 
-def _force_lines(status: FlightStatus) -> list[Text]:
-    rows = [
+def _force_lines(status: FlightStatus) -> list[_Line]:
+    thrust: _Line = [_label("thrust"), (f"{_num(status.thrust_n, '.2f')} N", BOLD)]
+    if status.thrust_norm is not None:
+        thrust.append((f" ({100.0 * status.thrust_norm:.0f} % of max)", None))
+    thrust += [("   tilt ", None), (f"{_num(status.tilt_deg, '.1f')}°", BOLD), ("   map ", None)]
+    if status.map_samples > 0:
+        thrust.append((f"{status.map_samples} samples", BOLD))
+    else:
+        thrust.append(("no map yet", DIM))
+    return [
         _vec_line("fd estimate", status.fd_est_ned_n, "no estimate yet", "N  live (eq. 7)"),
         _vec_line("fd fed forward", status.fd_ff_ned_n, "none: nothing fed forward", "N  recorded (map)"),
         _vec_line("fd true", status.fd_true_ned_n, "not sent by the vehicle (TRUE_FD)", "N  simulator truth"),
+        thrust,
     ]
-    t = Text(f"{'thrust':<{_LABEL_W}}")
-    t.append(f"{_num(status.thrust_n, '.2f')} N", style="bold")
-    if status.thrust_norm is not None:
-        t.append(f" ({100.0 * status.thrust_norm:.0f} % of max)")
-    t.append("   tilt ")
-    t.append(f"{_num(status.tilt_deg, '.1f')}°", style="bold")
-    t.append("   map ")
-    if status.map_samples > 0:
-        t.append(f"{status.map_samples} samples", style="bold")
-    else:
-        t.append("no map yet", style="dim")
-    rows.append(t)
-    return rows
 
 
-def _link_lines(link: LinkHealth) -> list[Text]:
-    head = Text(f"{'link':<{_LABEL_W}}")
-    if link.connected:
-        head.append("connected", style="bold green")
-    else:
-        head.append("no link yet" if link.packets_received == 0 else "DISCONNECTED", style="bold red")
-    head.append("  ")
-    head.append("ARMED" if link.armed else "disarmed", style="bold red" if link.armed else "dim")
-    head.append("  ")
-    head.append(link.mode or "mode " + _DASH, style="bold")
-    head.append("  heartbeat ")
-    age = link.heartbeat_age_s
-    if age is None:
-        head.append("none yet", style="dim")
-    else:
-        head.append(f"{age:.1f} s ago", style="bold red" if age > HEARTBEAT_STALE_S else "green")
-    total = link.packets_received + link.packets_lost
-    loss_pct = 100.0 * link.packets_lost / total if total else 0.0
-    lost = Text(f"{'':<{_LABEL_W}}lost ")
-    lost.append(f"{link.packets_lost}", style="bold yellow" if link.packets_lost else "bold")
-    lost.append(f" of {total} packets ({loss_pct:.2f} %)")
-    rates = Text(f"{'rates (Hz)':<{_LABEL_W}}")
-    if link.msg_rates_hz:
-        # By name, not by rate, so the list does not reshuffle as rates fluctuate; a no-break space
-        # keeps each name with its rate when the line wraps.
-        rates.append("  ".join(f"{name}\u00a0{hz:.0f}" if hz >= 9.95 else f"{name}\u00a0{hz:.1f}"
-                               for name, hz in sorted(link.msg_rates_hz.items())))
-    else:
-        rates.append("no messages yet", style="dim")
-    return [head, lost, rates]
-
-
-def _message_lines(status: FlightStatus) -> list[Text]:
-    lines: list[Text] = []
-    for w in status.warnings:
-        lines.append(Text(f"⚠ {w}", style="bold yellow"))
-    if status.abort_reason:
-        lines.append(Text(f"✖ abort: {status.abort_reason}", style="bold red"))
-    for s in status.statustexts[-SHOWN_STATUSTEXTS:]:
-        lines.append(Text.assemble(("vehicle  ", "dim"), s))
-    if not lines:
-        lines.append(Text("no safety warnings, no STATUSTEXT from the vehicle", style="dim"))
+def _wrap_items(label: str, items: Sequence[str], width: int) -> list[_Line]:
+    """Items separated by two spaces, wrapped into lines of ``width`` with a hanging indent."""
+    lines: list[_Line] = []
+    current = ""
+    for item in items:
+        if current and _LABEL_W + len(current) + 2 + len(item) > width:
+            lines.append([_label(label if not lines else ""), (current, None)])
+            current = item
+        else:
+            current = f"{current}  {item}" if current else item
+    lines.append([_label(label if not lines else ""), (current, None)])
     return lines
 
 
+def _link_lines(link: LinkHealth, width: int) -> list[_Line]:
+    head: _Line = [_label("link")]
+    if link.connected:
+        head.append(("connected", BOLD_GREEN))
+    else:
+        head.append(("no link yet" if link.packets_received == 0 else "DISCONNECTED", BOLD_RED))
+    head += [("  ", None), ("ARMED", BOLD_RED) if link.armed else ("disarmed", DIM), ("  ", None),
+             (link.mode or "mode " + _DASH, BOLD), ("  heartbeat ", None)]
+    age = link.heartbeat_age_s
+    if age is None:
+        head.append(("none yet", DIM))
+    else:
+        head.append((f"{age:.1f} s ago", BOLD_RED if age > HEARTBEAT_STALE_S else GREEN))
+    total = link.packets_received + link.packets_lost
+    loss_pct = 100.0 * link.packets_lost / total if total else 0.0
+    lost: _Line = [_label(""), ("lost ", None), (f"{link.packets_lost}", BOLD_YELLOW if link.packets_lost else BOLD),
+                   (f" of {total} packets ({loss_pct:.2f} %)", None)]
+    if not link.msg_rates_hz:
+        return [head, lost, [_label("rates (Hz)"), ("no messages yet", DIM)]]
+    # By name, not by rate, so the list does not reshuffle as the rates fluctuate.
+    items = [f"{name} {hz:.0f}" if hz >= 9.95 else f"{name} {hz:.1f}" for name, hz in sorted(link.msg_rates_hz.items())]
+    return [head, lost] + _wrap_items("rates (Hz)", items, width)
+
+
+def _message_lines(status: FlightStatus) -> list[_Line]:
+    lines: list[_Line] = [[(f"⚠ {w}", BOLD_YELLOW)] for w in status.warnings]
+    if status.abort_reason:
+        lines.append([(f"✖ abort: {status.abort_reason}", BOLD_RED)])
+    for s in status.statustexts[-SHOWN_STATUSTEXTS:]:
+        lines.append([("vehicle  ", DIM), (s, None)])
+    if not lines:
+        lines.append([("no safety warnings, no STATUSTEXT from the vehicle", DIM)])
+    return lines
+
+
+def _fit(line: _Line, width: int) -> tuple[_Line, int]:
+    """Crop ``line`` to ``width`` cells (ending in an ellipsis when cut); return it and its width."""
+    used = 0
+    out: _Line = []
+    for text, style in line:
+        n = cell_len(text)
+        if used + n <= width:
+            out.append((text, style))
+            used += n
+            continue
+        room = width - used - 1
+        if room > 0:
+            out.append((set_cell_size(text, room), style))
+            used += room
+        out.append(("…", style))
+        return out, used + 1
+    return out, used
+
+
+def _border(left: str, label: _Line, right: str, width: int) -> list[Segment]:
+    """``╭─ label ───╮`` (or the bottom edge) of ``width`` cells."""
+    label, used = _fit(label, max(width - 4, 0))
+    segs = [Segment(left + "─", BORDER)]
+    segs += [Segment(text, style) for text, style in label]
+    segs.append(Segment("─" * max(width - 3 - used, 0) + right, BORDER))
+    return segs
+
+
+class DashboardFrame:
+    """One dashboard frame, a rich renderable; it is laid out when rich renders it (in Live's
+    refresh thread during a flight), at most ``DASHBOARD_WIDTH`` cells wide."""
+
+    def __init__(self, status: FlightStatus, stale_s: float | None = None):
+        self.status = status
+        self.stale_s = stale_s
+
+    def lines(self, inner_w: int) -> list[_Line]:
+        status = self.status
+        lines: list[_Line] = [_phase_line(status.phase)]
+        if status.mission_duration_s > 0:
+            lines.append(_progress_line("mission", status.t_s, 0.0, status.mission_duration_s))
+        else:
+            lines.append([_label("mission", _SHORT_W), (f"{_DASH} no plan yet", DIM)])
+        window = status.phase_window(status.phase)
+        if window is not None:
+            lines.append(_progress_line(status.phase, status.t_s, window[0], window[1]))
+        else:
+            lines.append([_label(status.phase, _SHORT_W), (_DASH, DIM)])
+        lines.append(_COLUMN_HEAD)
+        lines += _tracking_lines(status)
+        lines += _force_lines(status)
+        lines += _link_lines(status.link, inner_w)
+        lines += _message_lines(status)
+        return lines
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        width = min(DASHBOARD_WIDTH, options.max_width)
+        inner_w = max(width - 4, 1)
+        status = self.status
+        segs = _border("╭", _title(status, self.stale_s), "╮", width)
+        segs.append(Segment.line())
+        left, right = Segment("│ ", BORDER), Segment(" │", BORDER)
+        for line in self.lines(inner_w):
+            fitted, used = _fit(line, inner_w)
+            fitted.append((" " * (inner_w - used), None))
+            segs.append(left)
+            # Runs of one style become one segment: rich's cost grows with the segment count.
+            text, style = fitted[0]
+            for next_text, next_style in fitted[1:]:
+                if next_style is style:
+                    text += next_text
+                else:
+                    segs.append(Segment(text, style))
+                    text, style = next_text, next_style
+            segs += [Segment(text, style), right, Segment.line()]
+        subtitle: _Line = [(f" writing {status.run_dir} ", DIM)] if status.run_dir else []
+        segs += _border("╰", subtitle, "╯", width)
+        segs.append(Segment.line())
+        return segs
+
+    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
+        width = min(DASHBOARD_WIDTH, options.max_width)
+        return Measurement(width, width)
+
+
 def render(status: FlightStatus, stale_s: float | None = None) -> RenderableType:
-    """The dashboard frame for one snapshot (pure: no clock, no I/O).
+    """The dashboard frame for one snapshot (pure: no clock, no I/O; laid out when printed).
 
     ``stale_s`` is the wall-clock time since the snapshot was published, if the caller knows it;
-    at ``STATUS_STALE_S`` or more the header says the loop has gone quiet.
+    at ``STATUS_STALE_S`` or more the title says the loop has gone quiet.
     """
-    lines: list[Text] = [_phase_line(status.phase)]
-    if status.mission_duration_s > 0:
-        lines.append(_progress_line("mission", status.t_s, 0.0, status.mission_duration_s))
-    else:
-        lines.append(Text(f"{'mission':<{_LABEL_W - 7}}{_DASH} no plan yet", style="dim"))
-    window = status.phase_window(status.phase)
-    if window is not None:
-        lines.append(_progress_line(status.phase, status.t_s, window[0], window[1]))
-    else:
-        lines.append(Text(f"{status.phase:<{_LABEL_W - 7}}{_DASH}", style="dim"))
-    lines.append(_COLUMN_HEAD)
-    lines.extend(_tracking_lines(status))
-    lines.extend(_force_lines(status))
-    lines.extend(_link_lines(status.link))
-    lines.extend(_message_lines(status))
-    subtitle = Text(f" writing {status.run_dir} ", style="dim") if status.run_dir else None
-    return Panel(Group(*lines), title=_header(status, stale_s), title_align="left", subtitle=subtitle,
-                 subtitle_align="left", box=box.ROUNDED, padding=(0, 1), width=DASHBOARD_WIDTH)
+    return DashboardFrame(status, stale_s)
 
 
 # --------------------------------------------------------------------------- displays
@@ -381,6 +466,11 @@ class LiveDashboard:
     def start(self) -> None:
         if self._live is not None:
             return
+        # Lay out one frame before the flight so first-use costs (style parsing, width caches)
+        # are not paid in the refresh thread while the loop runs.
+        warm = Console(file=io.StringIO(), force_terminal=True, width=self.console.width,
+                       color_system=self.console.color_system)
+        warm.print(render(FlightStatus()))
         self._live = Live(console=self.console, get_renderable=self._frame,
                           refresh_per_second=self.refresh_hz, transient=False)
         self._live.start(refresh=True)

@@ -53,7 +53,7 @@ def test_frame_shows_every_named_field():
     assert "0.021 m" in out and "0.035 m" in out and "0.052" in out and "0.089" in out  # leg RMSE and max
     assert "+0.311" in out and "+0.287" in out and "+0.333" in out  # fd est / fed forward / true
     assert "1.62 N" in out and "35 %" in out and "12.3°" in out
-    assert "LOCAL_POSITION_NED\u00a050" in out  # name and rate kept together by a no-break space
+    assert "LOCAL_POSITION_NED 50" in out and "DEBUG_VECT 100" in out and "HEARTBEAT 1.0" in out
     assert "DEBUG_VECT" in out and "HEARTBEAT" in out
     assert "lost 7 of 1007 packets (0.70 %)" in out  # 7 / 1007 = 0.695 %
     assert "0.4 s ago" in out and "ARMED" in out and "OFFBOARD" in out
