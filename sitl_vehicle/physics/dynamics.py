@@ -38,17 +38,20 @@ class StepInfo:
     specific_force_frd_m2: what an ideal accelerometer reads, R^T (a - g), body FRD, m/s^2
         (on the ground at rest: -g along body z, [0, 0, -9.81] when level).
     true_force_ned_n: total force minus gravity minus the motors' nominal thrust
-        (sum of motor_thrust_n along -z body), world NED, N: the aerodynamic force, exactly
+        (sum of motor_thrust_mean_n along -z body), world NED, N: the aerodynamic force, exactly
         what the paper's eq. (7) estimates with perfect thrust knowledge. Excludes the ground
         reaction.
     true_torque_frd_nm: all non-motor torques on the body (aerodynamic), body FRD, N m.
     on_ground: the vehicle touches the ground plane (NED z = 0) at the end of the step.
+    motor_thrust_mean_n: each motor's thrust averaged over the step (exact for the first-order
+        lag), N, PX4 order: the thrust the forces and torques of this step used.
     """
 
     specific_force_frd_m_s2: tuple[float, float, float]
     true_force_ned_n: tuple[float, float, float]
     true_torque_frd_nm: tuple[float, float, float]
     on_ground: bool
+    motor_thrust_mean_n: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
 class Quadrotor:
@@ -92,6 +95,7 @@ class Quadrotor:
         self._tau_m = p.motor_time_constant_s
         self._alpha_dt = -1.0
         self._alpha = 0.0
+        self._beta = 1.0
         wind = world.wind
         self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
         self._wind_one = wind.velocity_ned_m_s
@@ -164,7 +168,23 @@ class Quadrotor:
             w1, w2, w3, w4, w5 = [one(t_s, p_) for p_ in pts]
 
         kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
-        t1, t2, t3, t4 = thr
+        # Motors: exact first-order lag; forces use the exact mean thrust over the step.
+        if dt != self._alpha_dt:
+            self._alpha = 1.0 - math.exp(-dt / self._tau_m)
+            self._beta = self._alpha * self._tau_m / dt
+            self._alpha_dt = dt
+        a = self._alpha
+        b = self._beta
+        c1, c2, c3, c4 = cmd
+        e1, e2, e3, e4 = thr
+        thr[0] = e1 + a * (c1 - e1)
+        thr[1] = e2 + a * (c2 - e2)
+        thr[2] = e3 + a * (c3 - e3)
+        thr[3] = e4 + a * (c4 - e4)
+        t1 = c1 + b * (e1 - c1)
+        t2 = c2 + b * (e2 - c2)
+        t3 = c3 + b * (e3 - c3)
+        t4 = c4 + b * (e4 - c4)
         sqrt = math.sqrt
         # Rotor speeds from thrust, W = sqrt(T / k_eta).
         o1 = sqrt(t1 * inv_k_eta) if t1 > 0.0 else 0.0
@@ -259,16 +279,6 @@ class Quadrotor:
         # Position/velocity: exact for the constant acceleration over the step.
         hdt2 = 0.5 * dt * dt
         npz = pz + vz * dt + acz * hdt2
-        # Motors: exact first-order lag.
-        if dt != self._alpha_dt:
-            self._alpha = 1.0 - math.exp(-dt / self._tau_m)
-            self._alpha_dt = dt
-        a = self._alpha
-        c1, c2, c3, c4 = cmd
-        thr[0] = t1 + a * (c1 - t1)
-        thr[1] = t2 + a * (c2 - t2)
-        thr[2] = t3 + a * (c3 - t3)
-        thr[3] = t4 + a * (c4 - t4)
 
         if npz >= 0.0:
             # Ground contact: the legs stop all motion; the vehicle settles level, keeping its yaw.
@@ -293,4 +303,4 @@ class Quadrotor:
             # Specific force R^T (a - g e_z) = (F_aero - T e_z) / m in FRD.
             sf = (fx / m, fy / m, fzt / m)
         self.on_ground = on_ground
-        return StepInfo(sf, (dnx, dny, dnz), (tx, ty, tz), on_ground)
+        return StepInfo(sf, (dnx, dny, dnz), (tx, ty, tz), on_ground, (t1, t2, t3, t4))

@@ -575,12 +575,11 @@ class WindSum:
         return (x, y, z)
 
     def velocities_ned_m_s(self, t_s: float, points: Sequence[Sequence[float]]) -> list[list[float]]:
-        comps = self.components
-        if not comps:
-            return [[0.0, 0.0, 0.0] for _ in points]
-        out = comps[0].velocities_ned_m_s(t_s, points)
-        for c in comps[1:]:
-            for acc, v in zip(out, c.velocities_ned_m_s(t_s, points)):
+        out = [[0.0, 0.0, 0.0] for _ in points]
+        for c in self.components:
+            batch = getattr(c, "velocities_ned_m_s", None)
+            vs = batch(t_s, points) if batch is not None else [c.velocity_ned_m_s(t_s, p) for p in points]
+            for acc, v in zip(out, vs):
                 acc[0] += v[0]
                 acc[1] += v[1]
                 acc[2] += v[2]
