@@ -15,6 +15,18 @@ from groundstation.method.control import (
     ControllerGains,
     PositionController,
 )
+from groundstation.method.dmap import (
+    DEFAULT_IDW_POWER,
+    DEFAULT_K,
+    DEFAULT_LOOKAHEAD_S,
+    DEFAULT_LOOKUP,
+    DEFAULT_MAX_DISTANCE_M,
+    DEFAULT_VERTICAL_LOOKAHEAD_S,
+    DisturbanceMap,
+    MapFeedForward,
+    MapFileError,
+    MapSample,
+)
 from groundstation.method.estimation import (
     DEFAULT_DT_S,
     DEFAULT_FORCE_CUTOFF_HZ,
@@ -41,4 +53,6 @@ __all__ = [
     "DEFAULT_RESIDUAL_CUTOFF_HZ", "DEFAULT_TORQUE_CUTOFF_HZ", "ForceEstimator", "LowPassFilter",
     "MotorThrustModel", "ReturnForceEstimator", "TorqueFilter",
     "DEFAULT_MAX_ACCEL_M_S2", "PHASES", "ReferenceSample", "RoundTripReference",
+    "DEFAULT_IDW_POWER", "DEFAULT_K", "DEFAULT_LOOKAHEAD_S", "DEFAULT_LOOKUP", "DEFAULT_MAX_DISTANCE_M",
+    "DEFAULT_VERTICAL_LOOKAHEAD_S", "DisturbanceMap", "MapFeedForward", "MapFileError", "MapSample",
 ]

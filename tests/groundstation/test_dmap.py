@@ -1,0 +1,289 @@
+"""Disturbance map: lookup against a brute-force scan, idw and max_distance as documented,
+file checks, atomic refresh under SIGKILL, the record improvements and the look-ahead."""
+
+import json
+import math
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from groundstation.method.dmap import (
+    DisturbanceMap,
+    MapFeedForward,
+    MapFileError,
+    MapQueryError,
+)
+from groundstation.method.reference import RoundTripReference
+
+
+def line_map(n=101, speed=0.1, dt=0.02, force=lambda e: (0.1 * e, 0.0, 0.0)):
+    """Samples along east at constant speed, force a function of east position."""
+    m = DisturbanceMap(meta={"world": "test"})
+    for i in range(n):
+        e = -1.0 + speed * dt * i
+        m.append(i * dt, [0.0, e, -1.0], [0.0, speed, 0.0], force(e), [0.0, 0.0, 0.001 * i])
+    return m
+
+
+# --- nearest vs brute force ---------------------------------------------------------------
+
+coord = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False, width=64)
+point = st.tuples(coord, coord, coord)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(point, min_size=1, max_size=120), point)
+def test_nearest_equals_a_brute_force_scan(points, q):
+    m = DisturbanceMap()
+    for i, p in enumerate(points):
+        m.append(0.02 * i, p, (0.0, 0.0, 0.0), (float(i), 2.0 * i, -float(i)), (0.0, 0.0, float(i)))
+    got = m.query(q, "nearest", max_distance_m=None)
+    d = np.linalg.norm(np.asarray(points) - np.asarray(q), axis=1)
+    assert got.distance_m == pytest.approx(d.min(), abs=1e-12)
+    # the returned record is that of a sample at the minimal distance (ties: any of them)
+    i = int(got.force_ned_n[0])
+    assert got.index == i
+    assert d[i] == pytest.approx(d.min(), abs=1e-12)
+    assert np.allclose(got.force_ned_n, [i, 2 * i, -i]) and got.torque_frd_nm[2] == i
+
+
+def test_appending_after_a_query_rebuilds_the_index():
+    m = line_map(11)
+    assert m.query([0.0, 5.0, -1.0], max_distance_m=None).index == 10
+    m.append(1.0, [0.0, 5.0, -1.0], [0, 0, 0], [9.0, 0, 0], [0, 0, 0])
+    got = m.query([0.0, 5.0, -1.0], max_distance_m=None)
+    assert got.index == 11 and got.distance_m == 0.0
+
+
+# --- idw and max_distance -----------------------------------------------------------------
+
+def test_max_distance_excludes_far_queries():
+    m = line_map()
+    assert m.query([0.25, 0.0, -1.0], max_distance_m=0.2) is None
+    q = m.pos_ned_m[50] + [0.25, 0.0, 0.0]  # 0.25 m off the line, exactly representable
+    got = m.query(q, max_distance_m=0.25)  # exactly at the limit: included
+    assert got is not None and got.distance_m == 0.25 and got.index == 50
+    assert m.query(q, max_distance_m=0.2499) is None
+    assert m.query([0.25, 0.0, -1.0], max_distance_m=None) is not None
+    assert m.query([0.25, 0.0, -1.0], "idw", max_distance_m=0.2) is None
+
+
+def test_idw_exact_hit_returns_that_sample():
+    m = line_map()
+    p = m.pos_ned_m[37]
+    got = m.query(p, "idw", k=4)
+    assert got.distance_m == 0.0
+    assert np.allclose(got.force_ned_n, m.force_ned_n[37])
+    assert np.allclose(got.torque_frd_nm, m.torque_frd_nm[37])
+
+
+def test_idw_weights_by_hand():
+    # samples 2 mm apart; query 0.5 mm east of sample i: d = 0.5, 1.5, 2.5, 3.5 mm to the 4 nearest
+    m = line_map()
+    i = 50
+    q = m.pos_ned_m[i] + [0.0, 0.0005, 0.0]
+    got = m.query(q, "idw", k=4, power=2.0)
+    idx = [i, i + 1, i - 1, i + 2]
+    d = np.array([0.0005, 0.0015, 0.0025, 0.0035])
+    w = d ** -2.0
+    w /= w.sum()
+    assert np.allclose(got.force_ned_n, w @ m.force_ned_n[idx])
+    assert got.distance_m == pytest.approx(0.0005)
+    # a linear field is interpolated to within the weighted spread, and better than nearest here
+    exact = 0.1 * q[1]
+    near = m.query(q, "nearest").force_ned_n[0]
+    assert abs(got.force_ned_n[0] - exact) < 1e-4
+    assert abs(near - exact) == pytest.approx(0.1 * 0.0005)
+
+
+def test_idw_leaves_out_neighbours_beyond_max_distance():
+    m = DisturbanceMap()
+    m.append(0.0, [0, 0, 0], [0, 0, 0], [1.0, 0, 0], [0, 0, 0])
+    m.append(0.02, [0.1, 0, 0], [0, 0, 0], [2.0, 0, 0], [0, 0, 0])
+    m.append(0.04, [1.0, 0, 0], [0, 0, 0], [100.0, 0, 0], [0, 0, 0])
+    got = m.query([0.02, 0, 0], "idw", k=3, max_distance_m=0.2, power=1.0)
+    # d = 0.02 and 0.08: weights 50 and 12.5 -> (50*1 + 12.5*2) / 62.5 = 1.2; the far one excluded
+    assert got.force_ned_n[0] == pytest.approx(1.2)
+    got_all = m.query([0.02, 0, 0], "idw", k=3, max_distance_m=None, power=1.0)
+    assert got_all.force_ned_n[0] > 1.2
+
+
+def test_query_errors_and_empty_map():
+    assert DisturbanceMap().query([0, 0, 0]) is None
+    m = line_map(3)
+    with pytest.raises(MapQueryError, match="lookup"):
+        m.query([0, 0, 0], "linear")
+    with pytest.raises(MapQueryError, match="pos_ned_m"):
+        m.query([0, math.nan, 0])
+    with pytest.raises(MapQueryError, match="force_ned_n"):
+        m.append(0.0, [0, 0, 0], [0, 0, 0], [math.inf, 0, 0], [0, 0, 0])
+
+
+def test_arrays_are_read_only_views_and_grow():
+    m = line_map(3000)  # beyond the initial capacity
+    assert len(m) == 3000 and m.pos_ned_m.shape == (3000, 3) and m.t_s.shape == (3000,)
+    with pytest.raises(ValueError):
+        m.force_ned_n[0, 0] = 1.0
+    assert m.t_s[-1] == pytest.approx(2999 * 0.02)
+
+
+# --- file ---------------------------------------------------------------------------------
+
+def test_save_load_round_trip(tmp_path):
+    m = line_map()
+    path = tmp_path / "map.npz"
+    m.save_npz(path, {"mission": "jet_roundtrip", "force_cutoff_hz": 2.0})
+    back = DisturbanceMap.load(path)
+    assert back.meta == {"mission": "jet_roundtrip", "force_cutoff_hz": 2.0}
+    for name, arr in m.arrays().items():
+        assert np.array_equal(getattr(back, name), arr)
+    with np.load(path) as raw:  # DESIGN's names, readable without windback
+        assert set(raw.files) == {"t_s", "pos_ned_m", "vel_ned_m_s", "force_ned_n", "torque_frd_nm", "meta"}
+        assert json.loads(str(raw["meta"])) == back.meta
+    assert [p.name for p in tmp_path.iterdir()] == ["map.npz"]  # no temporary left behind
+
+
+def test_load_errors_name_the_file_and_the_problem(tmp_path):
+    with pytest.raises(MapFileError, match="no such file") as e:
+        DisturbanceMap.load(tmp_path / "none.npz")
+    assert "none.npz" in str(e.value)
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"this is not a zip archive at all")
+    with pytest.raises(MapFileError, match="not an npz") as e:
+        DisturbanceMap.load(junk)
+    assert e.value.path == str(junk)
+    a = line_map(5).arrays()
+    bad = tmp_path / "missing.npz"
+    np.savez(bad, **{k: v for k, v in a.items() if k != "force_ned_n"})
+    with pytest.raises(MapFileError, match="missing array.*force_ned_n"):
+        DisturbanceMap.load(bad)
+    shape = tmp_path / "shape.npz"
+    np.savez(shape, **dict(a, pos_ned_m=a["pos_ned_m"][:, :2]))
+    with pytest.raises(MapFileError, match=r"pos_ned_m has shape \(5, 2\)"):
+        DisturbanceMap.load(shape)
+    length = tmp_path / "length.npz"
+    np.savez(length, **dict(a, torque_frd_nm=a["torque_frd_nm"][:4]))
+    with pytest.raises(MapFileError, match="same length"):
+        DisturbanceMap.load(length)
+    meta = tmp_path / "meta.npz"
+    np.savez(meta, meta=np.array("{not json"), **a)
+    with pytest.raises(MapFileError, match="meta"):
+        DisturbanceMap.load(meta)
+    truncated = tmp_path / "truncated.npz"
+    line_map().save_npz(truncated)
+    truncated.write_bytes(truncated.read_bytes()[:300])
+    with pytest.raises(MapFileError):
+        DisturbanceMap.load(truncated)
+
+
+def test_meta_must_be_json(tmp_path):
+    with pytest.raises(MapFileError, match="JSON"):
+        line_map(3).save_npz(tmp_path / "m.npz", {"bad": object()})
+    assert not list(tmp_path.iterdir())
+
+
+_WRITER = textwrap.dedent("""
+    import sys
+    from groundstation.method.dmap import DisturbanceMap
+    path = sys.argv[1]
+    m = DisturbanceMap()
+    i = 0
+    while True:
+        for _ in range(50):  # one second of samples between refreshes, as a flight would
+            m.append(i * 0.02, [0.0, 0.002 * i, -1.0], [0.0, 0.1, 0.0], [1e-3 * i, 0.0, 0.0], [0.0, 0.0, 1e-6 * i])
+            i += 1
+        sys.stdout.write("s")
+        sys.stdout.flush()
+        m.save_npz(path, {"samples": len(m)})
+""")
+
+
+def test_refresh_killed_at_random_moments_never_leaves_a_broken_file(tmp_path):
+    path = tmp_path / "map.npz"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    rng = random.Random(11)
+    for trial in range(6):
+        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, env=env)
+        try:
+            # each byte announces a refresh about to start: kill during one of them
+            wanted = rng.randint(2, 25)
+            got = proc.stdout.read(wanted)
+            assert len(got) == wanted, "writer died early"
+            os.kill(proc.pid, signal.SIGKILL)
+        finally:
+            proc.kill()
+            proc.wait(timeout=10)
+            proc.stdout.close()
+        m = DisturbanceMap.load(path)  # must not raise
+        n = len(m)
+        assert n % 50 == 0 and n >= 50
+        assert m.meta == {"samples": n}
+        i = np.arange(n)
+        assert np.allclose(m.t_s, i * 0.02)
+        assert np.allclose(m.pos_ned_m[:, 1], 0.002 * i)
+        assert np.allclose(m.force_ned_n[:, 0], 1e-3 * i)
+    # temporaries of killed writers are dot-files beside the map, never the map itself
+    assert all(p.name == "map.npz" or p.name.startswith(".map.npz.") for p in tmp_path.iterdir())
+
+
+# --- improving the record -----------------------------------------------------------------
+
+def test_lag_compensation_moves_the_record_back_along_the_path():
+    # the force steps at e = 0; a causal filter records it late. Moving each sample back by
+    # the lag puts the (delayed) step back where it is.
+    m = line_map(1001, speed=0.1)
+    lagged = m.lag_compensated(0.08)
+    # sample 600 (e = 0.2) now sits where the vehicle was 0.08 s earlier: 8 mm back
+    assert lagged.pos_ned_m[600, 1] == pytest.approx(m.pos_ned_m[600, 1] - 0.1 * 0.08)
+    assert np.array_equal(lagged.force_ned_n, m.force_ned_n)
+    assert lagged.pos_ned_m[0, 1] == pytest.approx(m.pos_ned_m[0, 1])  # nothing earlier: kept
+    assert lagged.meta["lag_compensated_s"] == 0.08
+    assert np.array_equal(m.lag_compensated(0.0).pos_ned_m, m.pos_ned_m)
+
+
+def test_smoothing_along_the_path_averages_noise_and_keeps_a_linear_field():
+    rng = np.random.default_rng(5)
+    noise = rng.normal(0.0, 0.05, 1001)
+    m = DisturbanceMap()
+    for i in range(1001):
+        e = -1.0 + 0.002 * i
+        m.append(0.02 * i, [0.0, e, -1.0], [0, 0.1, 0], [0.1 * e + noise[i], 0.0, 0.0], [0, 0, 0])
+    s = m.smoothed_along_path(0.01)  # sigma 1 cm = 5 samples
+    inner = slice(20, -20)
+    true = 0.1 * m.pos_ned_m[inner, 1]
+    err_raw = np.std(m.force_ned_n[inner, 0] - true)
+    err_s = np.std(s.force_ned_n[inner, 0] - true)
+    # Gaussian over 5-sample sigma: white noise down by about sqrt(2 sqrt(pi) 5) = 4.2
+    assert err_s < err_raw / 3.5
+    # a linear field passes unchanged (symmetric weights, no lag)
+    clean = line_map(1001).smoothed_along_path(0.01)
+    assert np.allclose(clean.force_ned_n[inner, 0], 0.1 * clean.pos_ned_m[inner, 1], atol=1e-9)
+
+
+# --- look-ahead ---------------------------------------------------------------------------
+
+def test_feed_forward_queries_ahead_along_the_reference():
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    m = line_map(1001, force=lambda e: (0.1 * e, 0.0, 0.3 * e))
+    t0, t1 = ref.phase_times["return"]
+    t = 0.5 * (t0 + t1)  # cruising west at 1 m/s
+    pos = ref.position(t) + [0.01, 0.0, 0.0]  # 1 cm off the path, north
+    ff = MapFeedForward(m, lookup="nearest", lookahead_s=0.1, vertical_lookahead_s=0.03, max_distance_m=0.2)
+    got = ff.lookup_at(t, pos, ref)
+    ahead_h = pos[1] - 1.0 * 0.1
+    ahead_v = pos[1] - 1.0 * 0.03
+    assert got.force_ned_n[0] == pytest.approx(0.1 * ahead_h, abs=0.1 * 0.001)
+    assert got.force_ned_n[2] == pytest.approx(0.3 * ahead_v, abs=0.3 * 0.001)
+    assert got.distance_m == pytest.approx(0.01, abs=1e-3)
+    paper = MapFeedForward(m, lookahead_s=0.0).lookup_at(t, pos, ref)
+    assert paper.force_ned_n[0] == pytest.approx(0.1 * pos[1], abs=1e-4)
+    with pytest.raises(MapQueryError, match="lookahead_s"):
+        MapFeedForward(m, lookahead_s=-0.1)
