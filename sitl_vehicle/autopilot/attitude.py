@@ -2,9 +2,11 @@
 
 Mueller, "Multicopter attitude control for recovery from large disturbances", arXiv:1802.09143.
 The attitude error is split into the error of the thrust direction (the reduced attitude: where
-body z points) and the rest (yaw). The thrust direction is driven back with the short time
-constant tau_xy; the full error, which contains the yaw, with the longer tau_z >= tau_xy, so a
-large yaw error never delays the recovery of the thrust direction.
+body z points) and what remains once that is corrected, a rotation about body z (the yaw error).
+The thrust direction is driven back with the short time constant tau_xy by a rotation about a
+body axis normal to z, the yaw with the longer tau_z >= tau_xy by a rotation about body z, which
+leaves the thrust direction untouched: a yaw error never slows the recovery of the thrust
+direction, and the tilt angle decays as exp(-t/tau_xy) whatever the yaw error.
 """
 
 from __future__ import annotations
@@ -42,14 +44,16 @@ class AttitudeController:
                       rate_ff_frd_rad_s: Vec3 | None = None) -> Vec3:
         """Body-rate setpoint omega_des, FRD, rad/s.
 
-        With E = q_target^-1 q (body error rotation, R = R_target E), theta n its rotation vector
-        (body coordinates), z_t = E^T e3 the target's body z axis seen from the current body,
-        alpha = angle(e3, z_t) and k = e3 x z_t / |e3 x z_t| the reduced-attitude error:
+        E = q_target^-1 q is the body error rotation (R = R_target E) and z_t = E^T e3 the
+        target's body z axis seen from the current body. Thrust direction: alpha = angle(e3, z_t),
+        k = e3 x z_t / |e3 x z_t| (normal to body z); rotating the body by alpha about k aligns
+        the thrust directions. Yaw: psi, the angle about body z of the rotation that remains,
+        q_yaw = q(k, alpha)^-1 E^-1 = (cos psi/2, 0, 0, sin psi/2). Then
 
-            omega_des = -(1/tau_z) theta n + (1/tau_xy - 1/tau_z) alpha k + omega_ff
+            omega_des = (alpha / tau_xy) k + (psi / tau_z) e3 + omega_ff
 
-        For a pure tilt error this is -(1/tau_xy) theta n, for a pure yaw error -(1/tau_z) theta n.
-        The x/y and z components are then clipped to the rate limits.
+        with the x/y part and the z part clipped separately to their rate limits (the x/y
+        direction kept). Upside down (alpha = pi) the tilt axis is taken as body x.
         """
         w1, x1, y1, z1 = q_target_wxyz
         w2, x2, y2, z2 = q_wxyz
@@ -58,27 +62,31 @@ class AttitudeController:
         ex = w1 * x2 - x1 * w2 - y1 * z2 + z1 * y2
         ey = w1 * y2 + x1 * z2 - y1 * w2 - z1 * x2
         ez = w1 * z2 - x1 * y2 + y1 * x2 - z1 * w2
-        if ew < 0.0:                       # shortest rotation
-            ew, ex, ey, ez = -ew, -ex, -ey, -ez
-        s = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if s > 1e-9:
-            g = -self._k_z * 2.0 * math.atan2(s, ew) / s
-        else:
-            g = -self._k_z * 2.0           # small-angle limit of the rotation vector, 2 q_vec
-        rx, ry, rz = g * ex, g * ey, g * ez
-        # target body z seen from the current body: third row of E
+        # target body z seen from the current body: third row of R(E)
         zx = 2.0 * (ex * ez - ew * ey)
         zy = 2.0 * (ey * ez + ew * ex)
         zz = ew * ew - ex * ex - ey * ey + ez * ez
-        # k alpha with k = e3 x z_t / |.| = (-zy, zx, 0) / sin(alpha)
         sin_a = math.sqrt(zx * zx + zy * zy)
         if sin_a > 1e-9:
-            h = (self._k_xy - self._k_z) * math.atan2(sin_a, zz) / sin_a
-            rx -= h * zy
-            ry += h * zx
-        elif zz < 0.0:
-            # upside down, axis undefined: tilt about body x (any horizontal axis is optimal)
-            rx += (self._k_xy - self._k_z) * math.pi
+            kx, ky = -zy / sin_a, zx / sin_a
+        else:
+            kx, ky = 1.0, 0.0
+        if zz > 1.0:
+            zz = 1.0
+        elif zz < -1.0:
+            zz = -1.0
+        alpha = math.atan2(sin_a, zz)
+        # q(k, alpha)^-1 * conj(E): only its w and z are needed (the result is a pure z rotation)
+        c = math.sqrt(0.5 * (1.0 + zz))
+        s = math.sqrt(0.5 * (1.0 - zz))
+        sx, sy = s * kx, s * ky
+        yw = c * ew - sx * ex - sy * ey
+        yz = -c * ez + sx * ey - sy * ex
+        if yw < 0.0:
+            yw, yz = -yw, -yz
+        psi = 2.0 * math.atan2(yz, yw)
+        g = self._k_xy * alpha
+        rx, ry, rz = g * kx, g * ky, self._k_z * psi
         if rate_ff_frd_rad_s is not None:
             rx += rate_ff_frd_rad_s[0]
             ry += rate_ff_frd_rad_s[1]
