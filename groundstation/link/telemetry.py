@@ -1,0 +1,289 @@
+"""Telemetry cache and the vehicle clock that paces the control loop.
+
+``Telemetry`` keeps the latest value of every stream the flight needs, as plain floats and
+tuples (decoded once, read many times). ``VehicleClock`` turns the vehicle's
+LOCAL_POSITION_NED time stamps into control ticks: the loop runs on the vehicle's time, not
+ours, which is what makes the same code work against a real-time vehicle, a lockstep SITL
+(which advances 20 ms per setpoint and sends LOCAL_POSITION_NED last in each 20 ms bundle) and
+real hardware.
+
+Streams and units (MAVLink common.xml):
+
+- LOCAL_POSITION_NED: x, y, z (m, NED), vx, vy, vz (m/s, NED), time_boot_ms
+- ATTITUDE_QUATERNION: q1..q4 = w, x, y, z (FRD -> NED), rollspeed.. (rad/s, FRD)
+- HIGHRES_IMU: xacc.. (m/s^2, FRD specific force), xgyro.. (rad/s), time_usec
+- DEBUG_VECT ``TAU_D``: onboard disturbance-torque estimate, x, y, z N m FRD;
+  ``TRUE_FD``: simulator truth, disturbance force N NED (SITL only)
+- EXTENDED_SYS_STATE: landed_state (MAV_LANDED_STATE)
+- ACTUATOR_OUTPUT_STATUS: actuator[0..3], motor thrust 0..1 of each motor's maximum
+"""
+
+from __future__ import annotations
+
+import collections
+from typing import Callable
+
+from pymavlink.dialects.v20 import all as mavlink2
+
+from groundstation.link.session import Session
+
+TICK_PERIOD_MS = 20
+"""Control period: 50 Hz (the paper's command rate), in the vehicle's milliseconds."""
+TICK_TOLERANCE_MS = 5
+"""A position sample counts as the next tick once it is at least period - tolerance after the last
+tick, so a real autopilot's scheduling jitter (19/21 ms) does not halve the loop rate."""
+
+STATUSTEXT_KEEP = 20
+
+# MAVLink ids of the streams the loop asks for, with the rate it needs (Hz of vehicle time).
+STREAM_RATES_HZ = {
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
+    mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 50.0,
+}
+"""What ``request_streams`` asks for with MAV_CMD_SET_MESSAGE_INTERVAL. DEBUG_VECT is left at the
+vehicle's default (50 Hz per name in windback's SITL): one message id carries both TAU_D and
+TRUE_FD, so one interval cannot name a rate per vector."""
+
+
+class LinkLostError(Exception):
+    """No LOCAL_POSITION_NED for longer than the link timeout (wall clock)."""
+
+    def __init__(self, silent_s: float, timeout_s: float):
+        super().__init__(f"link lost: no LOCAL_POSITION_NED for {silent_s:.2f} s (link_timeout_s {timeout_s:g})")
+        self.silent_s = silent_s
+        self.timeout_s = timeout_s
+
+
+class TickSample:
+    """The vehicle state at one control tick (captured when its LOCAL_POSITION_NED arrived).
+
+    ``accel_frd_m_s2`` is the mean HIGHRES_IMU specific force over the samples received since
+    the previous tick (the period during which the previous tick's command was applied), or
+    the latest sample if none arrived; None before any IMU data.
+    """
+
+    __slots__ = ("time_ms", "pos_ned_m", "vel_ned_m_s", "q_wxyz", "rate_frd_rad_s", "accel_frd_m_s2",
+                 "imu_samples", "tau_d_frd_nm", "true_fd_ned_n", "landed_state", "actuator_norm")
+
+    def __init__(self, time_ms, pos_ned_m, vel_ned_m_s, q_wxyz, rate_frd_rad_s, accel_frd_m_s2, imu_samples,
+                 tau_d_frd_nm, true_fd_ned_n, landed_state, actuator_norm):
+        self.time_ms = time_ms
+        self.pos_ned_m = pos_ned_m
+        self.vel_ned_m_s = vel_ned_m_s
+        self.q_wxyz = q_wxyz
+        self.rate_frd_rad_s = rate_frd_rad_s
+        self.accel_frd_m_s2 = accel_frd_m_s2
+        self.imu_samples = imu_samples
+        self.tau_d_frd_nm = tau_d_frd_nm
+        self.true_fd_ned_n = true_fd_ned_n
+        self.landed_state = landed_state
+        self.actuator_norm = actuator_norm
+
+
+class Telemetry:
+    """Latest values of the vehicle's streams, fed by the session's handlers."""
+
+    def __init__(self, session: Session, clock: Callable[[], float] | None = None):
+        self.session = session
+        self.clock = clock or session.clock
+        self.position_time_ms = -1
+        self.position_count = 0
+        self.position_wall_s: float | None = None
+        self.pos_ned_m: tuple[float, float, float] | None = None
+        self.vel_ned_m_s: tuple[float, float, float] | None = None
+        self.attitude_time_ms = -1
+        self.q_wxyz: tuple[float, float, float, float] | None = None
+        self.rate_frd_rad_s: tuple[float, float, float] | None = None
+        self.imu_time_us = -1
+        self.accel_frd_m_s2: tuple[float, float, float] | None = None
+        self.gyro_frd_rad_s: tuple[float, float, float] | None = None
+        self._acc_sum = [0.0, 0.0, 0.0]
+        self._acc_n = 0
+        self.tau_d_frd_nm: tuple[float, float, float] | None = None
+        self.true_fd_ned_n: tuple[float, float, float] | None = None
+        self.landed_state = mavlink2.MAV_LANDED_STATE_UNDEFINED
+        self.actuator_norm: tuple[float, ...] | None = None
+        self.battery_voltage_v: float | None = None
+        self.statustexts: collections.deque[tuple[int, str]] = collections.deque(maxlen=STATUSTEXT_KEEP)
+        self.statustext_count = 0
+        # tick capture (see VehicleClock)
+        self.tick_after_ms = -1  # a LOCAL_POSITION_NED at or after this time is the next tick
+        self.tick: TickSample | None = None
+        self.ticks_merged = 0  # positions that replaced an untaken tick: the loop was too slow (real time)
+        session.on("LOCAL_POSITION_NED", self._on_position)
+        session.on("ATTITUDE_QUATERNION", self._on_attitude)
+        session.on("HIGHRES_IMU", self._on_imu)
+        session.on("DEBUG_VECT", self._on_debug_vect)
+        session.on("EXTENDED_SYS_STATE", self._on_ext_state)
+        session.on("ACTUATOR_OUTPUT_STATUS", self._on_actuators)
+        session.on("STATUSTEXT", self._on_statustext)
+        session.on("SYS_STATUS", self._on_sys_status)
+
+    # -- handlers ------------------------------------------------------------------------------
+    def _on_position(self, m) -> None:
+        t = m.time_boot_ms
+        self.position_time_ms = t
+        self.pos_ned_m = (m.x, m.y, m.z)
+        self.vel_ned_m_s = (m.vx, m.vy, m.vz)
+        self.position_count += 1
+        self.position_wall_s = self.clock()
+        if t >= self.tick_after_ms:
+            if self.tick is not None:
+                self.ticks_merged += 1
+            self.tick = self._capture(t)
+
+    def _capture(self, t_ms: int) -> TickSample:
+        n = self._acc_n
+        if n:
+            s = self._acc_sum
+            inv = 1.0 / n
+            accel = (s[0] * inv, s[1] * inv, s[2] * inv)
+            s[0] = s[1] = s[2] = 0.0
+            self._acc_n = 0
+        else:
+            accel = self.accel_frd_m_s2
+        return TickSample(t_ms, self.pos_ned_m, self.vel_ned_m_s, self.q_wxyz, self.rate_frd_rad_s, accel, n,
+                          self.tau_d_frd_nm, self.true_fd_ned_n, self.landed_state, self.actuator_norm)
+
+    def _on_attitude(self, m) -> None:
+        self.attitude_time_ms = m.time_boot_ms
+        self.q_wxyz = (m.q1, m.q2, m.q3, m.q4)
+        self.rate_frd_rad_s = (m.rollspeed, m.pitchspeed, m.yawspeed)
+
+    def _on_imu(self, m) -> None:
+        if m.time_usec == self.imu_time_us:
+            return  # the same sample sent twice
+        self.imu_time_us = m.time_usec
+        ax, ay, az = m.xacc, m.yacc, m.zacc
+        self.accel_frd_m_s2 = (ax, ay, az)
+        self.gyro_frd_rad_s = (m.xgyro, m.ygyro, m.zgyro)
+        s = self._acc_sum
+        s[0] += ax
+        s[1] += ay
+        s[2] += az
+        self._acc_n += 1
+
+    def _on_debug_vect(self, m) -> None:
+        name = m.name
+        if isinstance(name, bytes):
+            name = name.decode("ascii", "replace")
+        if name == "TAU_D":
+            self.tau_d_frd_nm = (m.x, m.y, m.z)
+        elif name == "TRUE_FD":
+            self.true_fd_ned_n = (m.x, m.y, m.z)
+
+    def _on_ext_state(self, m) -> None:
+        self.landed_state = m.landed_state
+
+    def _on_actuators(self, m) -> None:
+        self.actuator_norm = tuple(m.actuator[:4])  # ``active`` is a bitmask, not a count
+
+    def _on_statustext(self, m) -> None:
+        text = m.text
+        if isinstance(text, bytes):
+            text = text.decode("utf-8", "replace")
+        self.statustexts.append((m.severity, text.rstrip("\x00")))
+        self.statustext_count += 1
+
+    def _on_sys_status(self, m) -> None:
+        if m.voltage_battery != 0xFFFF:
+            self.battery_voltage_v = m.voltage_battery / 1000.0
+
+    # -- helpers -------------------------------------------------------------------------------
+    @property
+    def landed(self) -> bool:
+        return self.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+
+    def request_streams(self, rates_hz: dict[int, float] | None = None) -> list:
+        """Ask the vehicle for every stream the loop needs (pending commands; check them later)."""
+        rates = STREAM_RATES_HZ if rates_hz is None else rates_hz
+        return [self.session.set_message_interval(msg_id, hz) for msg_id, hz in rates.items()]
+
+
+class MessageRates:
+    """Received message rates by type, per second of vehicle time.
+
+    Vehicle time (not wall time) so a lockstep run at 20x reads the same rates as real time:
+    the figure shows whether the requested intervals took effect.
+    """
+
+    def __init__(self, session: Session, window_s: float = 1.0):
+        self.session = session
+        self.window_s = window_s
+        self._last_counts: dict[str, int] = {}
+        self._last_t_s: float | None = None
+        self.rates_hz: dict[str, float] = {}
+
+    def update(self, vehicle_t_s: float) -> dict[str, float]:
+        """Recompute once a window of vehicle time has passed; returns the current figures."""
+        if self._last_t_s is None:
+            self._last_t_s = vehicle_t_s
+            self._last_counts = dict(self.session.msg_counts)
+            return self.rates_hz
+        dt = vehicle_t_s - self._last_t_s
+        if dt >= self.window_s:
+            counts = self.session.msg_counts
+            last = self._last_counts
+            self.rates_hz = {k: (v - last.get(k, 0)) / dt for k, v in counts.items()}
+            self._last_counts = dict(counts)
+            self._last_t_s = vehicle_t_s
+        return self.rates_hz
+
+
+class VehicleClock:
+    """Control ticks from the vehicle's clock.
+
+    ``wait_tick`` blocks (polling the session) until a LOCAL_POSITION_NED whose time_boot_ms
+    is at least one period after the previous tick, and returns the state captured with it.
+    If no position arrives for ``kick_after_s`` of wall time after our last setpoint, ``kick``
+    is called (the flight resends its last setpoint): a lockstep vehicle that lost a datagram
+    would otherwise wait for us forever, and a real-time vehicle does not mind a repeated
+    setpoint. After ``link_timeout_s`` without a position, LinkLostError.
+    """
+
+    def __init__(self, session: Session, telemetry: Telemetry, *, link_timeout_s: float,
+                 kick: Callable[[], None] | None = None, kick_after_s: float | None = None,
+                 period_ms: int = TICK_PERIOD_MS, tolerance_ms: int = TICK_TOLERANCE_MS):
+        self.session = session
+        self.telemetry = telemetry
+        self.link_timeout_s = link_timeout_s
+        self.kick = kick
+        self.kick_after_s = kick_after_s if kick_after_s is not None else max(0.05, link_timeout_s / 4.0)
+        self.period_ms = period_ms
+        self.tolerance_ms = tolerance_ms
+        self.last_tick_ms: int | None = None
+        self.kicks = 0
+        self._last_activity_s = session.clock()
+
+    def mark_sent(self) -> None:
+        """Call after sending a setpoint: restarts the kick timer."""
+        self._last_activity_s = self.session.clock()
+
+    def wait_tick(self) -> TickSample:
+        tel = self.telemetry
+        session = self.session
+        clock = session.clock
+        tel.tick_after_ms = -1 if self.last_tick_ms is None else self.last_tick_ms + self.period_ms - self.tolerance_ms
+        if tel.tick is not None and tel.tick.time_ms < tel.tick_after_ms:
+            tel.tick = None
+        start_s = clock()
+        while tel.tick is None:
+            session.poll(0.01)
+            if tel.tick is not None:
+                break
+            now = clock()
+            last_pos = tel.position_wall_s
+            silent_since = max(start_s, last_pos) if last_pos is not None else start_s
+            if now - silent_since > self.link_timeout_s:
+                raise LinkLostError(now - silent_since, self.link_timeout_s)
+            if self.kick is not None and now - self._last_activity_s > self.kick_after_s:
+                self.kicks += 1
+                self._last_activity_s = now
+                self.kick()
+        sample = tel.tick
+        tel.tick = None
+        self.last_tick_ms = sample.time_ms
+        return sample
