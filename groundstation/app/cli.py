@@ -1,0 +1,172 @@
+"""The ``gcs`` command: ``fly``, ``report``, ``map show`` and ``experiment``.
+
+Every error is caught here once and printed as one line naming its origin; the exit code says
+what kind it was (DESIGN "Command line"):
+
+- 0 done
+- 2 bad input: the mission file, an option, a world the SITL rejects (the message names the
+  file, the key and the problem)
+- 3 no link: no vehicle heartbeat in time, a connection that cannot be opened, a SITL that
+  would not start
+- 4 the flight was aborted (safety, a refused command, Ctrl-C); the run directory is written
+
+``gcs experiment`` lives in ``groundstation.app.experiment`` when installed: that module provides
+``configure_parser(parser)`` (adds its arguments to the ``experiment`` sub-parser) and
+``run(args) -> int`` (the exit code). Without it the subcommand says so and exits 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Sequence
+
+from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_NO_LINK = 3
+EXIT_ABORTED = 4
+EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
+
+
+def _error(command: str, message: str, code: int) -> int:
+    print(f"{command}: {message}", file=sys.stderr)
+    return code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gcs", description="windback ground station: fly round trips through wind over MAVLink, "
+                                "record the disturbance on the way out, feed it forward on the way back.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+
+    fly = sub.add_parser("fly", help="fly a mission's round trip",
+                         description="Fly MISSION.yaml once: connect, take off, outbound (record the map), hold, "
+                                     "return (the chosen mode), land. Writes a run directory.")
+    fly.add_argument("mission", metavar="MISSION.yaml")
+    fly.add_argument("--sitl", action="store_true", help="start the simulated vehicle (the mission's sitl block)")
+    fly.add_argument("--lockstep", action="store_true", help="with --sitl: run the simulation in lockstep "
+                                                             "(as fast as possible, deterministic)")
+    fly.add_argument("--connect", metavar="URL", help="vehicle connection, overrides the mission's "
+                                                      "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty...)")
+    fly.add_argument("--return-mode", choices=RETURN_MODES, help="overrides the mission's return.mode")
+    fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/)")
+    fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
+    fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
+    fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
+    fly.add_argument("--signing-key-file", metavar="F", help="MAVLink 2 signing key (64 hex digits, 32 bytes, or "
+                                                             "a passphrase), overrides the mission's")
+    fly.add_argument("--heartbeat-timeout", type=float, metavar="S",
+                     help="seconds to wait for the vehicle's heartbeat (default 10, 30 with --sitl)")
+    fly.set_defaults(func=_fly)
+
+    report = sub.add_parser("report", help="summary and plots of a run directory")
+    report.add_argument("run_dir", metavar="RUN_DIR")
+    report.set_defaults(func=_report)
+
+    map_p = sub.add_parser("map", help="disturbance maps")
+    map_sub = map_p.add_subparsers(dest="map_command", metavar="ACTION")
+    map_sub.required = True
+    show = map_sub.add_parser("show", help="what a map.npz holds, and a picture of it")
+    show.add_argument("path", metavar="MAP.npz")
+    show.set_defaults(func=_map_show)
+
+    exp = sub.add_parser("experiment", help="fly the paper's comparison (several return modes, repeats)")
+    try:
+        from groundstation.app import experiment as experiment_module
+    except ImportError:
+        experiment_module = None
+    if experiment_module is not None and hasattr(experiment_module, "configure_parser"):
+        experiment_module.configure_parser(exp)
+        exp.set_defaults(func=experiment_module.run)
+    else:
+        exp.add_argument("rest", nargs=argparse.REMAINDER)
+        exp.set_defaults(func=lambda args: _error("gcs experiment", "not available in this installation",
+                                                  EXIT_BAD_INPUT))
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``gcs`` console script; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2), message already printed
+        return int(exc.code) if isinstance(exc.code, int) else EXIT_BAD_INPUT
+    try:
+        return int(args.func(args))
+    except KeyboardInterrupt:
+        return _error("gcs", "interrupted", EXIT_INTERRUPTED)
+
+
+def _fly(args: argparse.Namespace) -> int:
+    from rich.console import Console
+
+    from groundstation.app.flight import FlyOptions, fly
+    from groundstation.app.sitl_process import SitlError
+    from groundstation.link.connection import LinkError
+    from groundstation.link.session import NoLinkError
+
+    cmd = "gcs fly"
+    try:
+        mission = load_mission(args.mission)
+        if args.return_mode:
+            mission = mission.with_return_mode(args.return_mode)
+        if args.connect:
+            mission = mission.with_connection(args.connect)
+    except MissionError as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT)
+    if args.lockstep and not args.sitl:
+        return _error(cmd, "--lockstep: only with --sitl (an external `sitl --lockstep` needs no option here)",
+                      EXIT_BAD_INPUT)
+    for opt, value in (("--world", args.world), ("--seed", args.seed)):
+        if value is not None and not args.sitl:
+            return _error(cmd, f"{opt}: only with --sitl", EXIT_BAD_INPUT)
+    if args.seed is not None and args.seed < 0:
+        return _error(cmd, f"--seed: must be >= 0, got {args.seed}", EXIT_BAD_INPUT)
+    if args.heartbeat_timeout is not None and not args.heartbeat_timeout > 0:
+        return _error(cmd, f"--heartbeat-timeout: must be > 0, got {args.heartbeat_timeout}", EXIT_BAD_INPUT)
+    console = Console()
+    options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, dashboard=not args.no_dashboard,
+                         sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
+                         heartbeat_timeout_s=args.heartbeat_timeout, console=console)
+    try:
+        result = fly(mission, options)
+    except MissionError as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT)
+    except NoLinkError as exc:
+        return _error(cmd, str(exc), EXIT_NO_LINK)
+    except LinkError as exc:
+        return _error(cmd, str(exc), EXIT_NO_LINK)
+    except SitlError as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    except KeyboardInterrupt:
+        return _error(cmd, "interrupted before the flight started", EXIT_INTERRUPTED)
+    except Exception as exc:  # a bug: still one line, with the type
+        return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
+    try:
+        from groundstation.app import report
+        report.print_summary(result.run_dir, console)
+    except Exception as exc:
+        console.print(f"(summary unavailable: {exc})", markup=False, highlight=False)
+    if result.aborted:
+        print(f"{cmd}: aborted: {result.abort_reason}", file=sys.stderr)
+    console.print(f"run directory: {result.run_dir}", markup=False, highlight=False, soft_wrap=True)
+    return result.exit_code
+
+
+def _report(args: argparse.Namespace) -> int:
+    from groundstation.app import report
+    return report.report_command(args.run_dir)
+
+
+def _map_show(args: argparse.Namespace) -> int:
+    from groundstation.app import report
+    return report.map_show_command(args.path)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,147 @@
+"""``gcs fly --sitl``: run the ``sitl`` program as a child process for the length of one flight.
+
+The ground station never imports the simulator (they share only MAVLink): the child is started
+as a separate program, the ``sitl`` console script installed next to the running Python (or on
+PATH, or ``python -m sitl_vehicle.wire.cli`` as a last resort), and always stopped: terminate,
+then kill if it has not exited within ``STOP_TIMEOUT_S``. Its output goes to a log file whose
+last lines are quoted when it fails.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+STOP_TIMEOUT_S = 3.0
+"""Wall seconds a terminated SITL gets to exit (it reports its late-step counters) before it is killed."""
+LOG_TAIL_LINES = 8
+
+
+class SitlError(Exception):
+    """The SITL child could not start or exited early. ``returncode`` is its exit code (None: still running)."""
+
+    def __init__(self, message: str, returncode: int | None = None):
+        super().__init__(message)
+        self.returncode = returncode
+
+
+def sitl_command() -> list[str]:
+    """How to run ``sitl``: the script beside this Python, then PATH, then ``python -m``."""
+    here = Path(sys.executable).with_name("sitl")
+    if here.is_file() and os.access(here, os.X_OK):
+        return [str(here)]
+    found = shutil.which("sitl")
+    if found:
+        return [found]
+    return [sys.executable, "-m", "sitl_vehicle.wire.cli"]
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port free on ``host`` right now (bound and released; the caller binds it next)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass(frozen=True)
+class SitlConfig:
+    """Arguments of one SITL run (see ``sitl --help``)."""
+
+    world: str
+    seed: int
+    api_url: str  # where the SITL sends its offboard API link, e.g. udpout:127.0.0.1:PORT
+    gcs_url: str  # its GCS link (nobody needs to listen)
+    spawn_ned_m: tuple[float, float]  # N, E on the ground
+    lockstep: bool = False
+    signing_key_file: str | None = None
+
+    def args(self) -> list[str]:
+        a = ["--world", self.world, "--seed", str(self.seed), "--api-url", self.api_url, "--gcs-url", self.gcs_url,
+             "--spawn", f"{self.spawn_ned_m[0]:.6g},{self.spawn_ned_m[1]:.6g}"]
+        if self.lockstep:
+            a.append("--lockstep")
+        if self.signing_key_file:
+            a += ["--signing-key-file", self.signing_key_file]
+        return a
+
+
+class SitlProcess:
+    """The running child. Use as a context manager, or call ``start`` and (always) ``stop``."""
+
+    def __init__(self, config: SitlConfig, command: list[str] | None = None, log_path: str | os.PathLike | None = None):
+        self.config = config
+        self.command = (command or sitl_command()) + config.args()
+        self._own_log = log_path is None
+        if log_path is None:
+            fd, name = tempfile.mkstemp(prefix="windback-sitl-", suffix=".log")
+            os.close(fd)
+            log_path = name
+        self.log_path = Path(log_path)
+        self.proc: subprocess.Popen | None = None
+        self.returncode: int | None = None
+
+    def start(self) -> "SitlProcess":
+        log = open(self.log_path, "wb")
+        try:
+            self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                         start_new_session=True)
+        except OSError as exc:
+            raise SitlError(f"cannot start sitl ({' '.join(self.command[:3])}): {exc.strerror or exc}") from None
+        finally:
+            log.close()
+        return self
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def check(self) -> None:
+        """Raise SitlError (with the tail of its log) if the child has exited."""
+        if self.proc is not None and self.proc.poll() is not None:
+            self.returncode = self.proc.returncode
+            raise SitlError(f"sitl exited with code {self.returncode}: {self.log_tail() or '(no output)'}",
+                            self.returncode)
+
+    def log_tail(self, lines: int = LOG_TAIL_LINES) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(line.strip() for line in text[-lines:] if line.strip())
+
+    def stop(self) -> int | None:
+        """Terminate (SIGTERM), then kill after STOP_TIMEOUT_S; returns the exit code."""
+        proc = self.proc
+        if proc is None:
+            return None
+        if proc.poll() is None:
+            try:
+                proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                proc.wait(timeout=STOP_TIMEOUT_S)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(timeout=STOP_TIMEOUT_S)
+        self.returncode = proc.returncode
+        return self.returncode
+
+    def cleanup_log(self) -> None:
+        if self._own_log:
+            try:
+                self.log_path.unlink()
+            except OSError:
+                pass
+
+    def __enter__(self) -> "SitlProcess":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
