@@ -113,24 +113,24 @@ class Mixer:
         # largest s <= 1 with 0 <= u_i + s y_i <= top for every motor (u_i already in range)
         s = 1.0
         v = u0 + y0
-        if v > top:
+        if v > top and y0 > 0.0:
             s = (top - u0) / y0
-        elif v < 0.0:
+        elif v < 0.0 and y0 < 0.0:
             s = -u0 / y0
         v = u1 + s * y1
-        if v > top:
+        if v > top and y1 > 0.0:
             s = (top - u1) / y1
-        elif v < 0.0:
+        elif v < 0.0 and y1 < 0.0:
             s = -u1 / y1
         v = u2 + s * y2
-        if v > top:
+        if v > top and y2 > 0.0:
             s = (top - u2) / y2
-        elif v < 0.0:
+        elif v < 0.0 and y2 < 0.0:
             s = -u2 / y2
         v = u3 + s * y3
-        if v > top:
+        if v > top and y3 > 0.0:
             s = (top - u3) / y3
-        elif v < 0.0:
+        elif v < 0.0 and y3 < 0.0:
             s = -u3 / y3
         if s < 1.0:
             if s < 0.0:   # rounding at the limits

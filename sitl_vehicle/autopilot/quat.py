@@ -1,66 +1,25 @@
-"""The few quaternion operations the onboard autopilot needs, on plain float tuples.
+"""Quaternion helpers of the autopilot: the vehicle's rotation module plus the thrust-direction ones.
 
-Quaternions are [w, x, y, z] rotating body FRD to world NED. Plain floats (math module) because
-these run in the 500 Hz step, where a numpy array per call costs more than the arithmetic.
+Quaternions are [w, x, y, z] rotating body FRD to world NED. Every general conversion lives in
+sitl_vehicle/physics/rotation.py (one module for them all) and is re-exported here; this module
+adds only what the position hold needs: the attitude from a thrust direction and a yaw. Plain
+floats (math module) because these run in the 500 Hz step.
 """
 
 from __future__ import annotations
 
 import math
 
-Quat = tuple[float, float, float, float]
-Vec3 = tuple[float, float, float]
-
-
-def quat_normalize(q: Quat) -> Quat:
-    """Unit quaternion with w >= 0 (the same rotation); raises ValueError on a zero quaternion."""
-    w, x, y, z = q
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    if not n > 1e-12:
-        raise ValueError(f"autopilot/quat.py: cannot normalize quaternion {q!r}")
-    if w < 0.0:
-        n = -n
-    return (w / n, x / n, y / n, z / n)
-
-
-def quat_multiply(a: Quat, b: Quat) -> Quat:
-    """Hamilton product a * b (apply b first, then a, for rotations of vectors)."""
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw)
-
-
-def quat_rotate(q: Quat, v: Vec3) -> Vec3:
-    """R(q) v: a body FRD vector expressed in world NED."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # t = 2 q_vec x v ; v' = v + w t + q_vec x t
-    tx = 2.0 * (y * vz - z * vy)
-    ty = 2.0 * (z * vx - x * vz)
-    tz = 2.0 * (x * vy - y * vx)
-    return (vx + w * tx + y * tz - z * ty,
-            vy + w * ty + z * tx - x * tz,
-            vz + w * tz + x * ty - y * tx)
-
-
-def yaw_from_quat(q: Quat) -> float:
-    """Yaw (ZYX Euler, rad, -pi..pi): heading of the body x axis in the NED horizontal plane."""
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-def quat_from_euler(roll_rad: float, pitch_rad: float, yaw_rad: float) -> Quat:
-    """ZYX (yaw, then pitch, then roll) Euler angles to a quaternion FRD->NED."""
-    cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
-    cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
-    cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
-    return (cr * cp * cy + sr * sp * sy,
-            sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy,
-            cr * cp * sy - sr * sp * cy)
+from sitl_vehicle.physics.rotation import (  # noqa: F401  (re-exported)
+    Quat,
+    Vec3,
+    quat_conjugate,
+    quat_from_euler,
+    quat_multiply,
+    quat_normalize,
+    rotate_frd_to_ned,
+    yaw_of as yaw_from_quat,
+)
 
 
 def quat_from_thrust_dir_yaw(thrust_dir_ned: Vec3, yaw_rad: float) -> Quat:
@@ -69,8 +28,8 @@ def quat_from_thrust_dir_yaw(thrust_dir_ned: Vec3, yaw_rad: float) -> Quat:
     Parameters
     ----------
     thrust_dir_ned : unit vector, NED, the direction the thrust force points (upward: z < 0).
-    yaw_rad : desired heading; the body x axis is the projection of (cos yaw, sin yaw, 0)
-        onto the plane normal to the thrust.
+    yaw_rad : desired heading; as PX4 builds it, the body x axis lies in the vertical plane
+        of the heading (normal to (-sin yaw, cos yaw, 0)).
 
     Returns
     -------
@@ -81,15 +40,15 @@ def quat_from_thrust_dir_yaw(thrust_dir_ned: Vec3, yaw_rad: float) -> Quat:
     if not n > 1e-9:
         raise ValueError(f"autopilot/quat.py: thrust direction {thrust_dir_ned!r} has no length")
     zx, zy, zz = zx / n, zy / n, zz / n
-    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
-    # y_b = z_b x c (c = heading vector), x_b = y_b x z_b
-    yx, yy, yz = zy * 0.0 - zz * cy, zz * cx - zx * 0.0, zx * cy - zy * cx
-    ny = math.sqrt(yx * yx + yy * yy + yz * yz)
-    if ny < 1e-6:   # thrust horizontal along the heading: any y_b normal to z_b will do
-        yx, yy, yz = -cy, cx, 0.0
-        ny = 1.0
-    yx, yy, yz = yx / ny, yy / ny, yz / ny
-    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx
+    # as PX4's bodyzToAttitude: y_c = (-sin yaw, cos yaw, 0), x_b = y_c x z_b, y_b = z_b x x_b
+    ycx, ycy = -math.sin(yaw_rad), math.cos(yaw_rad)
+    xx, xy, xz = ycy * zz, -ycx * zz, ycx * zy - ycy * zx
+    nx = math.sqrt(xx * xx + xy * xy + xz * xz)
+    if nx < 1e-6:   # thrust horizontal along y_c: any x_b normal to z_b will do
+        xx, xy, xz = 0.0, 0.0, 1.0 if zy * ycy + zx * ycx > 0.0 else -1.0
+        nx = 1.0
+    xx, xy, xz = xx / nx, xy / nx, xz / nx
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
     return quat_from_rotmat(((xx, yx, zx), (xy, yy, zy), (xz, yz, zz)))
 
 
