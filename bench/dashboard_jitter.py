@@ -3,13 +3,14 @@
 A synthetic loop stands in for the flight loop: absolute ``time.perf_counter`` deadlines every
 20 ms, about 1 ms of numpy work per tick (the order of the ground station's estimator,
 controller and map query), and a fresh ``FlightStatus`` published each tick with
-``Display.update``. It runs ``--seconds`` once with no display and once with a
+``Display.update``. It runs ``--seconds`` with no display and ``--seconds`` with a
 ``LiveDashboard`` drawing at 10 Hz to a terminal-like console (``force_terminal=True``, writing
-to /dev/null or ``--out FILE``), and prints the period error (actual period - 20 ms) and the
-wake-up lateness (wake time - deadline) of each run in milliseconds, with the cost of one
-dashboard refresh.
+to /dev/null or ``--out FILE``), alternating the two in ``--rounds`` stretches so both see the
+same background load, and prints the period error (actual period - 20 ms) and the wake-up
+lateness (wake time - deadline) in milliseconds, the cost of one dashboard refresh, and how many
+late wake-ups fell inside a refresh (the ones the dashboard could have caused).
 
-    python bench/dashboard_jitter.py [--seconds 20] [--work-ms 1.0] [--out FILE] [--frame]
+    python bench/dashboard_jitter.py [--seconds 20] [--rounds 4] [--work-ms 1.0] [--out FILE] [--frame]
 
 ``--frame`` prints one rendered dashboard frame of the synthetic flight and exits (the user
 guide's capture comes from it).
@@ -41,6 +42,10 @@ RATES_HZ = {"HEARTBEAT": 1.0, "ATTITUDE_QUATERNION": 50.0, "ATTITUDE": 50.0, "LO
             "HIGHRES_IMU": 50.0, "ATTITUDE_TARGET": 50.0, "ACTUATOR_OUTPUT_STATUS": 50.0, "SYS_STATUS": 1.0,
             "EXTENDED_SYS_STATE": 1.0, "DEBUG_VECT": 100.0}
 """Message rates of the SITL's PX4-like stream set (DESIGN "The wire")."""
+
+
+LATE_MS = 2.0
+"""A wake-up later than this (ms) is counted and matched against the dashboard's refreshes."""
 
 
 def phase_times() -> dict[str, tuple[float, float]]:
@@ -135,7 +140,14 @@ def run_loop(seconds: float, reps: int, display) -> dict:
     if display is not None:
         display.stop(None)
     period_err_ms = (np.diff(wake) - PERIOD_S) * 1e3
-    return {"ticks": ticks, "period_err_ms": period_err_ms, "late_ms": late * 1e3}
+    return {"ticks": ticks, "period_err_ms": period_err_ms, "late_ms": late * 1e3, "deadline_s": wake - late}
+
+
+def _merge(runs: list[dict]) -> dict:
+    return {"ticks": sum(r["ticks"] for r in runs),
+            "period_err_ms": np.concatenate([r["period_err_ms"] for r in runs]),
+            "late_ms": np.concatenate([r["late_ms"] for r in runs]),
+            "deadline_s": np.concatenate([r["deadline_s"] for r in runs])}
 
 
 class TimedLive(dashboard.LiveDashboard):
@@ -147,10 +159,14 @@ class TimedLive(dashboard.LiveDashboard):
         inner = live.refresh
         self.refresh_ms: list[float] = []
 
+        self.refresh_spans: list[tuple[float, float]] = []
+
         def timed():
             t0 = time.perf_counter()
             inner()
-            self.refresh_ms.append((time.perf_counter() - t0) * 1e3)
+            t1 = time.perf_counter()
+            self.refresh_ms.append((t1 - t0) * 1e3)
+            self.refresh_spans.append((t0, t1))
 
         live.refresh = timed
 
@@ -178,6 +194,8 @@ def stats_row(name: str, r: dict) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=20.0, help="loop duration of each run, s (default 20)")
+    ap.add_argument("--rounds", type=int, default=4,
+                    help="alternate this many stretches without and with the dashboard (default 4)")
     ap.add_argument("--work-ms", type=float, default=1.0, help="numpy work per tick, ms (default 1)")
     ap.add_argument("--out", default=os.devnull, help="where the dashboard writes (default /dev/null)")
     ap.add_argument("--width", type=int, default=100, help="terminal width the dashboard lays out for")
@@ -200,19 +218,40 @@ def main(argv=None) -> int:
     _work(reps)
     work_ms = (time.perf_counter() - t0) * 1e3
     print(f"machine: {machine()}")
-    print(f"loop: {1 / PERIOD_S:.0f} Hz, {args.seconds:.0f} s per run, work {work_ms:.2f} ms per tick "
+    print(f"loop: {1 / PERIOD_S:.0f} Hz, {args.seconds:.0f} s each way in {args.rounds} alternating rounds, work {work_ms:.2f} ms per tick "
           f"({reps} numpy reps), GIL switch interval {sys.getswitchinterval() * 1e3:.1f} ms")
     print(f"dashboard: {dashboard.REFRESH_HZ:.0f} Hz refresh, force_terminal console {args.width} wide -> {args.out}")
-    base = run_loop(args.seconds, reps, None)
+    # Alternate short stretches with and without the dashboard, so both see the same background
+    # load of the machine (a shared machine's load drifts over tens of seconds).
+    rounds = max(1, int(args.rounds))
+    parts: dict[str, list[dict]] = {"none": [], "live": []}
+    live = None
     with open(args.out, "w") as fh:
-        live = TimedLive(Console(file=fh, force_terminal=True, width=args.width, color_system="truecolor"))
-        with_live = run_loop(args.seconds, reps, live)
+        console = Console(file=fh, force_terminal=True, width=args.width, color_system="truecolor")
+        for _ in range(rounds):
+            parts["none"].append(run_loop(args.seconds / rounds, reps, None))
+            live_round = TimedLive(console)
+            parts["live"].append(run_loop(args.seconds / rounds, reps, live_round))
+            if live is None:
+                live = live_round
+            else:
+                live.refresh_ms += live_round.refresh_ms
+                live.refresh_spans += live_round.refresh_spans
+    base = _merge(parts["none"])
+    with_live = _merge(parts["live"])
     print()
     print(f"{'':<16} {'':>6} {'period error (ms)':^35}   {'lateness (ms)':^23}")
     print(f"{'run':<16} {'ticks':>6} {'mean':>8} {'std':>8} {'p99 |e|':>8} {'max |e|':>8}   "
           f"{'mean':>7} {'p99':>7} {'max':>7}")
     print(stats_row("no dashboard", base))
     print(stats_row("live dashboard", with_live))
+    late = with_live["late_ms"] > LATE_MS
+    if late.any():
+        spans = live.refresh_spans
+        overlapping = sum(any(a <= d + 1e-3 * m and b >= d for a, b in spans)
+                          for d, m in zip(with_live["deadline_s"][late], with_live["late_ms"][late]))
+        print(f"\nwith the dashboard, {int(late.sum())} ticks woke more than {LATE_MS:g} ms late, "
+              f"{overlapping} of them while a refresh was running")
     ms = np.array(live.refresh_ms)
     if ms.size:
         print(f"\ndashboard refreshes: {ms.size} ({ms.size / args.seconds:.1f} per s), "

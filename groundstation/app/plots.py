@@ -23,6 +23,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from groundstation.app.runlog import LEGS, FlightTable, RunFileError, leg_metrics, read_flight_csv
+from groundstation.method.dmap import DisturbanceMap, MapFileError
 
 PLOTS_DIR = "plots"
 MAP_FILE = "map.npz"
@@ -46,10 +47,6 @@ PHASE_COLOURS = {
 }
 AXIS_NAMES = ("N", "E", "D")
 
-MAP_ARRAYS = ("pos_ned_m", "force_ned_n", "torque_frd_nm", "vel_ned_m_s", "t_s")
-"""Arrays of map.npz (DESIGN "What a flight writes")."""
-
-
 @dataclass(frozen=True)
 class MapData:
     """A disturbance map as arrays: (n, 3) NED positions (m) and forces (N), FRD torques (N m),
@@ -68,59 +65,18 @@ class MapData:
 
 
 def read_map(path: str | os.PathLike) -> MapData:
-    """Read a map.npz; raises RunFileError naming the file and what is wrong with it.
-
-    ``pos_ned_m`` and ``force_ned_n`` are required, (n, 3) each; the other arrays are read when
-    present and of matching length. ``meta`` is the JSON string DESIGN describes.
-    """
+    """Read a map.npz through :meth:`DisturbanceMap.load` (which checks arrays, shapes, lengths,
+    finiteness and meta); raises RunFileError naming the file and what is wrong with it."""
     path = Path(path)
     if path.is_file() and not zipfile.is_zipfile(path):
         raise RunFileError(f"{path}: not a .npz map (not a zip archive; truncated or another kind of file)")
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: np.asarray(npz[name]) for name in npz.files}
-    except FileNotFoundError:
-        raise RunFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise RunFileError(f"{path}: is a directory, expected a map.npz file") from None
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        raise RunFileError(f"{path}: not a readable .npz map ({exc})") from None
-    if not isinstance(arrays, dict) or not arrays:
-        raise RunFileError(f"{path}: not a .npz map (no arrays)")
-    for name in ("pos_ned_m", "force_ned_n"):
-        if name not in arrays:
-            raise RunFileError(f"{path}: missing array '{name}' (has {', '.join(sorted(arrays))})")
-    n = None
-    checked: dict[str, np.ndarray | None] = {}
-    for name in MAP_ARRAYS:
-        a = arrays.get(name)
-        if a is None:
-            checked[name] = None
-            continue
-        try:
-            a = a.astype(float)
-        except (TypeError, ValueError):
-            raise RunFileError(f"{path}: array '{name}' is not numeric (dtype {a.dtype})") from None
-        want_3 = name != "t_s"
-        if want_3 and (a.ndim != 2 or a.shape[1] != 3) and a.size:
-            raise RunFileError(f"{path}: array '{name}' has shape {a.shape}, expected (n, 3)")
-        if want_3 and a.size == 0:
-            a = a.reshape(0, 3)
-        if n is None:
-            n = len(a)
-        elif len(a) != n:
-            raise RunFileError(f"{path}: array '{name}' has {len(a)} samples, 'pos_ned_m' has {n}")
-        checked[name] = a
-    meta: dict = {}
-    if "meta" in arrays:
-        try:
-            meta = json.loads(str(arrays["meta"].item() if arrays["meta"].shape == () else arrays["meta"][0]))
-        except (ValueError, IndexError, TypeError) as exc:
-            raise RunFileError(f"{path}: 'meta' is not a JSON string ({exc})") from None
-        if not isinstance(meta, dict):
-            raise RunFileError(f"{path}: 'meta' is JSON but not an object")
-    return MapData(path, checked["pos_ned_m"], checked["force_ned_n"], checked["torque_frd_nm"],
-                   checked["vel_ned_m_s"], checked["t_s"], meta)
+        dmap = DisturbanceMap.load(path)
+    except MapFileError as exc:
+        raise RunFileError(str(exc)) from None
+    return MapData(path, np.array(dmap.pos_ned_m, dtype=float), np.array(dmap.force_ned_n, dtype=float),
+                   np.array(dmap.torque_frd_nm, dtype=float), np.array(dmap.vel_ned_m_s, dtype=float),
+                   np.array(dmap.t_s, dtype=float), dict(dmap.meta))
 
 
 def phase_segments(table: FlightTable, period_s: float = 0.02) -> list[tuple[str, float, float]]:

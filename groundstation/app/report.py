@@ -93,6 +93,15 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None) ->
                       soft_wrap=True)
     else:
         console.print("phases: flight.csv has no rows", style="yellow")
+    vt, wt = report.get("vehicle_time_s"), report.get("wall_time_s")
+    if isinstance(vt, (int, float)) and isinstance(wt, (int, float)) and wt > 0:
+        where = f" on world {report['world']}, seed {report.get('seed')}" if report.get("world") else ""
+        console.print(f"time: {vt:.2f} s of vehicle time in {wt:.2f} s of wall time ({vt / wt:.1f}x real time)"
+                      f"{where}", highlight=False, markup=False, soft_wrap=True)
+    warnings = report.get("warnings")
+    if isinstance(warnings, list):
+        for w in warnings:
+            console.print(f"warning: {w}", style="yellow", highlight=False, markup=False, soft_wrap=True)
     if report.get("aborted"):
         console.print(f"ABORTED: {report.get('abort_reason') or 'no reason given'}", style="bold red",
                       highlight=False, markup=False)

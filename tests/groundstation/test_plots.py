@@ -90,13 +90,28 @@ def test_read_map_arrays_and_meta(tmp_path):
     assert dmap.meta == {"mission": "synthetic_trip", "rate_hz": 50}
 
 
+def _arrays(n=3, **changes):
+    arrays = {"pos_ned_m": np.zeros((n, 3)), "force_ned_n": np.zeros((n, 3)), "torque_frd_nm": np.zeros((n, 3)),
+              "vel_ned_m_s": np.zeros((n, 3)), "t_s": np.arange(n, dtype=float)}
+    arrays.update(changes)
+    return {k: v for k, v in arrays.items() if v is not None}
+
+
 @pytest.mark.parametrize("arrays, needle", [
-    ({"pos_ned_m": np.zeros((3, 3))}, "missing array 'force_ned_n'"),
-    ({"pos_ned_m": np.zeros((3, 3)), "force_ned_n": np.zeros((2, 3))}, "'force_ned_n' has 2 samples"),
-    ({"pos_ned_m": np.zeros((3, 2)), "force_ned_n": np.zeros((3, 3))}, r"shape \(3, 2\)"),
+    (_arrays(force_ned_n=None), "missing array"),
+    (_arrays(force_ned_n=np.zeros((2, 3))), "force_ned_n"),
+    (_arrays(pos_ned_m=np.zeros((3, 2))), "pos_ned_m"),
 ])
 def test_read_map_rejects_bad_arrays(tmp_path, arrays, needle):
     path = tmp_path / "map.npz"
     np.savez(path, **arrays)
-    with pytest.raises(runlog.RunFileError, match=needle):
+    with pytest.raises(runlog.RunFileError, match=needle) as info:
+        plots.read_map(path)
+    assert str(path) in str(info.value)
+
+
+def test_read_map_says_when_it_is_not_a_zip(tmp_path):
+    path = tmp_path / "map.npz"
+    path.write_text("pos_ned_m,force_ned_n\n")
+    with pytest.raises(runlog.RunFileError, match="not a zip archive"):
         plots.read_map(path)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from rich.console import Console
 
-from groundstation.app import report
+from groundstation.app import report, runlog
 from synthetic_run import OUTBOUND_RMSE_M, RETURN_MAX_M, RETURN_RMSE_M, make_run
 
 
@@ -35,6 +35,18 @@ def test_summary_shows_abort_reason(tmp_path):
     console, buf = _console()
     report.print_summary(run, console)
     assert "ABORTED: tracking error 0.7 m > 0.6 m" in buf.getvalue()
+
+
+def test_summary_shows_optional_report_keys(tmp_path):
+    run = make_run(tmp_path / "run")
+    data = runlog.read_report(run / "report.json")
+    data.update(vehicle_time_s=40.0, wall_time_s=8.0, world="jet", seed=1, warnings=["map.npz not written: disk full"])
+    runlog.write_json_atomic(run / "report.json", data)
+    console, buf = _console()
+    report.print_summary(run, console)
+    out = buf.getvalue()
+    assert "40.00 s of vehicle time in 8.00 s of wall time (5.0x real time) on world jet, seed 1" in out
+    assert "warning: map.npz not written: disk full" in out
 
 
 def test_report_command_rebuilds_plots(tmp_path):
@@ -92,7 +104,7 @@ def test_map_show_prints_contents_and_draws_beside_the_map(tmp_path):
 @pytest.mark.parametrize("content, needle", [
     (None, "no such file"),
     (b"garbage", "not a .npz map"),
-    ("no_force", "missing array 'force_ned_n'"),
+    ("no_force", "force_ned_n"),
 ])
 def test_map_show_exits_2_naming_the_file(tmp_path, capsys, content, needle):
     path = tmp_path / "map.npz"
