@@ -294,3 +294,21 @@ def test_bad_step_arguments():
         q.step(0.0, 0.0, [0.0] * 4)
     with pytest.raises(ValueError):
         q.step(0.0, DT, [0.0] * 3)
+
+
+def test_body_rates_move_the_rotors_through_the_air_and_are_damped():
+    """omega x r_i enters the rotor air velocity: yaw rate -> in-plane drag torque
+    -4 k_d W L^2 r; roll rate -> axial inflow and in-plane terms -W p sum(k_z y_i^2 + k_d z_i^2)."""
+    p = load_params()
+    omega_h = math.sqrt(p.hover_thrust_per_motor_n / p.rotor_thrust_coeff_n_s2_rad2)
+    L, zr = p.arm_length_m, p.rotor_plane_z_frd_m
+    q = hovering(p, still())
+    q.rate_frd_rad_s = [0.0, 0.0, 2.0]
+    info = q.step(0.0, DT, [p.hover_thrust_per_motor_n] * 4)
+    expected_z = -4 * p.rotor_drag_coeff_kg_rad * omega_h * L * L * 2.0
+    assert info.true_torque_frd_nm[2] == pytest.approx(expected_z, rel=1e-9)
+    q = hovering(p, still())
+    q.rate_frd_rad_s = [1.5, 0.0, 0.0]
+    info = q.step(0.0, DT, [p.hover_thrust_per_motor_n] * 4)
+    expected_x = -omega_h * 1.5 * 4 * (p.rotor_inflow_coeff_kg_rad * L * L / 2 + p.rotor_drag_coeff_kg_rad * zr * zr)
+    assert info.true_torque_frd_nm[0] == pytest.approx(expected_x, rel=1e-9)
