@@ -391,9 +391,8 @@ class Simulator:
         tau_hat = self._obs_update(rate, (tpx, tpy, tpz))
 
         # land detector and commander
-        vn, ve, vd = est.vel_ned_m_s
         was_landed = self._land.landed
-        landed = self._land_update(t, on_ground, self._collective_n, math.sqrt(vn * vn + ve * ve + vd * vd))
+        landed = self._land_update(t, on_ground, self._collective_n, est.vel_ned_m_s)
         if was_landed and not landed:
             self._observer.reset()       # forget the ground-contact torque at lift-off
         c = self._commander

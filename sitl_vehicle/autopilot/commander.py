@@ -196,11 +196,15 @@ class Commander:
 
     def update(self, t_s: float, landed: bool) -> None:
         """Once per control step: offboard-loss failsafe and auto-disarm after landing."""
-        if self.armed and self.is_offboard and self.setpoint_age_s(t_s) > self.com_of_loss_t_s:
-            self._switch(MAIN_AUTO, SUB_AUTO_LAND)
-            self.failsafe = True
-            self.announce(SEVERITY_CRITICAL, "Failsafe: offboard signal lost, landing")
-        if self.armed and self.is_land and landed:
+        if not self.armed:
+            return
+        if self.main_mode == MAIN_OFFBOARD:
+            last = self._last_setpoint_t_s
+            if last is None or t_s - last > self.com_of_loss_t_s:
+                self._switch(MAIN_AUTO, SUB_AUTO_LAND)
+                self.failsafe = True
+                self.announce(SEVERITY_CRITICAL, "Failsafe: offboard signal lost, landing")
+        if landed and self.main_mode == MAIN_AUTO and self.sub_mode == SUB_AUTO_LAND:
             self._disarm("Landing detected, disarmed")
             self.failsafe = False
 

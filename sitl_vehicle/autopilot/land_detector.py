@@ -11,6 +11,8 @@ knows its ground contact from the physics, so one stage is enough:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 LOW_THRUST_FRAC = 0.3
 """Collective thrust / hover thrust below which the motors cannot be carrying the vehicle (PX4's
 low-thrust test uses 0.3 of the range between minimum and hover thrust)."""
@@ -28,15 +30,17 @@ class LandDetector:
         self.landed = True
         self._since_s: float | None = None
 
-    def update(self, t_s: float, on_ground: bool, collective_n: float, speed_m_s: float) -> bool:
-        """Feed one step; returns the landed flag."""
+    def update(self, t_s: float, on_ground: bool, collective_n: float, vel_ned_m_s: Sequence[float]) -> bool:
+        """Feed one step (ground contact, collective thrust N, estimated velocity NED m/s);
+        returns the landed flag."""
         if not on_ground:
             self.landed = False
             self._since_s = None
             return False
         if self.landed:
             return True
-        if collective_n < self._low_thrust_n and speed_m_s < MAX_SPEED_M_S:
+        vn, ve, vd = vel_ned_m_s
+        if collective_n < self._low_thrust_n and vn * vn + ve * ve + vd * vd < MAX_SPEED_M_S ** 2:
             if self._since_s is None:
                 self._since_s = t_s
             elif t_s - self._since_s >= TRIGGER_TIME_S - 1e-9:

@@ -68,11 +68,13 @@ def test_land_descends_at_the_land_speed_setpoint_and_spools_down_on_the_ground(
 def test_land_detector_needs_ground_low_thrust_and_rest_for_the_trigger_time():
     ld = LandDetector(hover_thrust_n=1.5)
     assert ld.landed                                          # boots landed
-    assert not ld.update(0.0, False, 1.5, 0.0)                # off the ground: in air at once
-    assert not ld.update(0.1, True, 1.5, 0.0)                 # ground, but carrying its weight
-    assert not ld.update(0.2, True, 0.1, 0.0)
-    assert not ld.update(0.2 + TRIGGER_TIME_S - 0.01, True, 0.1, 0.0)
-    assert ld.update(0.2 + TRIGGER_TIME_S, True, 0.1, 0.0)
+    rest = (0.0, 0.0, 0.0)
+    assert not ld.update(0.0, False, 1.5, rest)               # off the ground: in air at once
+    assert not ld.update(0.1, True, 1.5, rest)                # ground, but carrying its weight
+    assert not ld.update(0.15, True, 0.1, (0.0, 0.3, 0.0))    # ground, low thrust, but moving
+    assert not ld.update(0.2, True, 0.1, rest)
+    assert not ld.update(0.2 + TRIGGER_TIME_S - 0.01, True, 0.1, rest)
+    assert ld.update(0.2 + TRIGGER_TIME_S, True, 0.1, rest)
 
 
 def test_loiter_holds_position_in_wind_after_offboard():
