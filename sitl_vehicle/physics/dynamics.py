@@ -35,7 +35,7 @@ MAX_SUBSTEP_S = 0.0025   # the 2 ms vehicle step is integrated in one piece (doc
 class StepInfo:
     """What happened during one step (evaluated on the state at the start of the step).
 
-    specific_force_frd_m2: what an ideal accelerometer reads, R^T (a - g), body FRD, m/s^2
+    specific_force_frd_m_s2: what an ideal accelerometer reads, R^T (a - g), body FRD, m/s^2
         (on the ground at rest: -g along body z, [0, 0, -9.81] when level).
     true_force_ned_n: total force minus gravity minus the motors' nominal thrust
         (sum of motor_thrust_mean_n along -z body), world NED, N: the aerodynamic force, exactly
@@ -62,8 +62,8 @@ class Quadrotor:
     rests on the ground plane NED z = 0 (which it never passes).
 
     ``step`` samples the world's wind at the four rotor hubs and the centre and then calls
-    ``world.wind.advance(t_s, dt_s)`` itself (advance is idempotent per interval, so a caller
-    that also advances the wind does no harm).
+    ``world.wind.advance(t_s, dt_s)`` itself (a repeated advance of the same interval is a
+    no-op, so a caller that also advances the wind does no harm).
     """
 
     def __init__(self, params: VehicleParams, world: World,

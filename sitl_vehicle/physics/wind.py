@@ -63,7 +63,7 @@ class WindField(Protocol):
     def advance(self, t_s: float, dt_s: float) -> None:
         """Step the internal turbulence state from t_s to t_s + dt_s (seeded); no-op if none.
 
-        Calling it again for an interval already advanced is a no-op, so the vehicle and its
+        Calling it again for the interval just advanced is a no-op, so the vehicle and its
         caller may both call it."""
         ...
 
@@ -127,13 +127,16 @@ class _NormalStream:
 
 
 class _Advancing:
-    """Guards advance() so each interval is stepped exactly once."""
+    """Guards advance(): a second call for the interval just advanced is a no-op.
+
+    Any other interval advances the state, including a clock that restarts (a world reused by
+    a new simulation keeps its turbulence state and goes on from there)."""
 
     _t_state_s: float = -math.inf
 
     def _claim(self, t_s: float, dt_s: float) -> bool:
         t_end = t_s + dt_s
-        if dt_s <= 0.0 or t_end <= self._t_state_s + 1e-9:
+        if dt_s <= 0.0 or abs(t_end - self._t_state_s) < 1e-9:
             return False
         self._t_state_s = t_end
         return True

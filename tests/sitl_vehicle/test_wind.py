@@ -244,6 +244,10 @@ def test_advance_is_idempotent_per_interval():
         b.wind.advance(k * DT, DT)
         b.wind.advance(k * DT, DT)              # second call for the same interval: no-op
     assert a.wind.velocity_ned_m_s(0.2, p) == b.wind.velocity_ned_m_s(0.2, p)
+    # A world reused with a clock that starts again at 0 keeps advancing.
+    before = a.wind.velocity_ned_m_s(0.0, p)
+    a.wind.advance(0.0, DT)
+    assert a.wind.velocity_ned_m_s(0.0, p) != before
 
 
 def test_jet_turbulence_intensity_is_the_fraction_of_the_local_mean():
