@@ -715,7 +715,7 @@ def _connect_and_prepare(session: Session, telemetry: Telemetry, mission: Missio
             sitl.check()
         remaining = deadline - time.monotonic()
         if remaining <= 0:
-            session.wait_heartbeat(0.0, url)  # raises NoLinkError with the link's statistics
+            raise session.no_link_error(url, timeout_s)
         session.poll(min(0.1, max(0.0, remaining)))
     hb = session.vehicle
     say(f"vehicle {hb.system_id}/{hb.component_id} on {url}: {profile.mode_name(hb.custom_mode)}, "

@@ -91,6 +91,8 @@ def parse_connection_url(url: str) -> ConnectionUrl:
     if not isinstance(url, str) or not url.strip():
         raise ConnectionUrlError(str(url), "empty connection URL")
     url = url.strip()
+    if "://" in url:
+        raise ConnectionUrlError(url, "write KIND:HOST:PORT without '//' (pymavlink's form, e.g. udpin:127.0.0.1:14540)")
     kind, sep, rest = url.partition(":")
     if sep and kind in URL_KINDS:
         host, sep2, port_text = rest.rpartition(":")

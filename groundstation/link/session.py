@@ -253,13 +253,17 @@ class Session:
     def wait_heartbeat(self, timeout_s: float, url: str = "the link") -> VehicleLink:
         """Block until the vehicle's first HEARTBEAT; raise NoLinkError after ``timeout_s``."""
         if not self.wait_until(lambda: self.vehicle.heartbeats > 0, timeout_s, poll_s=0.1):
-            stats = self.connection.stats
-            detail = (f"received {stats.packets_received} other message(s)" if stats.packets_received
-                      else "nothing received")
-            if stats.bad_data:
-                detail += f", {stats.bad_data} bad frame(s): wrong signing key?"
-            raise NoLinkError(url, timeout_s, detail)
+            raise self.no_link_error(url, timeout_s)
         return self.vehicle
+
+    def no_link_error(self, url: str, timeout_s: float) -> NoLinkError:
+        """The NoLinkError for ``url``, with what the link did receive (helps tell a wrong port from a wrong key)."""
+        stats = self.connection.stats
+        detail = (f"received {stats.packets_received} other message(s)" if stats.packets_received
+                  else "nothing received")
+        if stats.bad_data:
+            detail += f", {stats.bad_data} bad frame(s): wrong signing key?"
+        return NoLinkError(url, timeout_s, detail)
 
     def heartbeat_age_s(self) -> float | None:
         """Wall-clock seconds since the vehicle's last HEARTBEAT (None before the first)."""

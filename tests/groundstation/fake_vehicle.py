@@ -1,0 +1,239 @@
+"""An in-process lockstep vehicle for ground-station tests: MAVLink in, MAVLink out, no sockets.
+
+Not the SITL (the ground station's tests never import sitl_vehicle): a point mass whose attitude
+follows the setpoint at once, in an optional force band that stands in for a jet, with just
+enough PX4 behaviour (custom modes, OFFBOARD only after setpoints, ARM, NAV_LAND, disarm,
+message intervals) for the flight state machine. ``FakeVehicleTransport`` is the ground
+station's transport: when the ground station reads and nothing is waiting, the vehicle handles
+what it was sent (lockstep: each SET_ATTITUDE_TARGET advances 20 ms and sends a bundle ending
+with LOCAL_POSITION_NED), so a whole flight runs deterministically in one thread.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+from pymavlink.dialects.v20 import all as mavlink2
+
+from groundstation.link.connection import Connection
+
+G = 9.81
+PX4_OFFBOARD = 6 << 16
+PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
+PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+
+
+def _rot(q):
+    w, x, y, z = q
+    return ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+            (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+            (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+
+
+class FakeVehicle:
+    """Point-mass vehicle. ``band_force_ned_n`` acts where |east - band_center_e_m| < band_half_width_m."""
+
+    def __init__(self, mass_kg=0.154, max_thrust_n=4.6, spawn_ned_m=(0.0, 0.0, 0.0), band_force_ned_n=(0.0, 0.0, 0.0),
+                 band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True, refuse_offboard=False):
+        self.mass_kg = mass_kg
+        self.max_thrust_n = max_thrust_n
+        self.pos = list(spawn_ned_m)
+        self.vel = [0.0, 0.0, 0.0]
+        self.q = (1.0, 0.0, 0.0, 0.0)
+        self.thrust_norm = 0.0
+        self.t_ms = 0
+        self.armed = False
+        self.custom_mode = PX4_AUTO_LOITER
+        self.setpoints = 0
+        self.band_force = band_force_ned_n
+        self.band_center_e_m = band_center_e_m
+        self.band_half_width_m = band_half_width_m
+        self.send_true_fd = send_true_fd
+        self.refuse_offboard = refuse_offboard
+        self.silent_after_ms: int | None = None  # stop answering (link loss) after this vehicle time
+        self.commands: list[tuple[int, tuple]] = []
+        self.conn: Connection | None = None
+        self._heartbeat_due = True
+
+    @property
+    def landed(self) -> bool:
+        return self.pos[2] >= -1e-6 and abs(self.vel[2]) < 1e-3
+
+    def disturbance(self):
+        if abs(self.pos[1] - self.band_center_e_m) < self.band_half_width_m and self.pos[2] < -0.2:
+            return self.band_force
+        return (0.0, 0.0, 0.0)
+
+    # -- MAVLink in ----------------------------------------------------------------------------
+    def handle(self, m) -> None:
+        t = m.get_type()
+        if t == "SET_ATTITUDE_TARGET":
+            self.setpoints += 1
+            if self.custom_mode == PX4_OFFBOARD and self.armed:
+                self.q = tuple(m.q)
+                self.thrust_norm = m.thrust
+            self.step()
+        elif t == "COMMAND_LONG":
+            self.commands.append((m.command, (m.param1, m.param2, m.param3)))
+            self.on_command(m)
+        elif t == "PARAM_REQUEST_READ":
+            pass
+
+    def ack(self, command, result) -> None:
+        self.conn.send(self.conn.mav.command_ack_encode(command, result, 0, 0, 255, 190))
+
+    def on_command(self, m) -> None:
+        c = m.command
+        if c == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
+        elif c == mavlink2.MAV_CMD_DO_SET_MODE:
+            if int(m.param2) == 6:
+                ok = self.setpoints >= 5 and not self.refuse_offboard
+                if ok:
+                    self.custom_mode = PX4_OFFBOARD
+                self.ack(c, mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED)
+            else:
+                self.ack(c, mavlink2.MAV_RESULT_UNSUPPORTED)
+            self._heartbeat_due = True
+        elif c == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
+            if m.param1 == 1.0:
+                self.armed = True
+                self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
+            elif self.landed or m.param2 == 21196.0:
+                self.armed = False
+                self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
+            else:
+                self.ack(c, mavlink2.MAV_RESULT_DENIED)
+            self._heartbeat_due = True
+        elif c == mavlink2.MAV_CMD_NAV_LAND:
+            self.custom_mode = PX4_AUTO_LAND
+            self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
+            self._heartbeat_due = True
+        else:
+            self.ack(c, mavlink2.MAV_RESULT_UNSUPPORTED)
+
+    # -- physics -------------------------------------------------------------------------------
+    def step(self) -> None:
+        dt = 0.002
+        fd = self.disturbance()
+        for _ in range(10):
+            if self.custom_mode == PX4_AUTO_LAND and self.armed:
+                # level, descend at 0.5 m/s, disarm on touchdown
+                self.q = (1.0, 0.0, 0.0, 0.0)
+                self.vel = [0.0, 0.0, 0.5]
+                acc = (0.0, 0.0, 0.0)
+                thrust = self.mass_kg * G
+            else:
+                thrust = self.thrust_norm * self.max_thrust_n if self.armed else 0.0
+                R = _rot(self.q)
+                acc = tuple(G * (i == 2) - thrust * R[i][2] / self.mass_kg + fd[i] / self.mass_kg for i in range(3))
+            self.vel = [self.vel[i] + acc[i] * dt for i in range(3)]
+            self.pos = [self.pos[i] + self.vel[i] * dt for i in range(3)]
+            if self.pos[2] > 0.0:  # the floor
+                self.pos[2] = 0.0
+                self.vel = [0.0, 0.0, 0.0]
+                if self.custom_mode == PX4_AUTO_LAND and self.armed:
+                    self.armed = False
+                    self._heartbeat_due = True
+        self.t_ms += 20
+        self._last_thrust = thrust
+        self._last_fd = fd
+        self.send_bundle()
+
+    def specific_force_frd(self):
+        R = _rot(self.q)
+        thrust = self._last_thrust
+        if self.pos[2] >= 0.0 and self.vel[2] == 0.0:
+            a_ned = (0.0, 0.0, 0.0)  # resting: the floor carries the rest
+        else:
+            a_ned = tuple(G * (i == 2) - thrust * R[i][2] / self.mass_kg + self._last_fd[i] / self.mass_kg
+                          for i in range(3))
+        s = (a_ned[0], a_ned[1], a_ned[2] - G)
+        return tuple(sum(R[j][i] * s[j] for j in range(3)) for i in range(3))
+
+    # -- MAVLink out ---------------------------------------------------------------------------
+    def heartbeat(self) -> None:
+        base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
+        self.conn.send(self.conn.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
+                                                      self.custom_mode, mavlink2.MAV_STATE_STANDBY))
+        self._heartbeat_due = False
+
+    def send_bundle(self) -> None:
+        mav = self.conn.mav
+        c = self.conn
+        if self._heartbeat_due or self.t_ms % 1000 == 0:
+            self.heartbeat()
+        w, x, y, z = self.q
+        c.send(mav.attitude_quaternion_encode(self.t_ms, w, x, y, z, 0.0, 0.0, 0.0))
+        sf = self.specific_force_frd()
+        for k in (10, 0):
+            c.send(mav.highres_imu_encode((self.t_ms - k) * 1000, sf[0], sf[1], sf[2], 0, 0, 0, 0, 0, 0, 0, 0, 0, 0,
+                                          0x3F))
+        c.send(mav.debug_vect_encode(b"TAU_D", self.t_ms * 1000, 0.0, 0.0, 0.0))
+        if self.send_true_fd:
+            fd = self._last_fd
+            c.send(mav.debug_vect_encode(b"TRUE_FD", self.t_ms * 1000, fd[0], fd[1], fd[2]))
+        landed = mavlink2.MAV_LANDED_STATE_ON_GROUND if self.landed else mavlink2.MAV_LANDED_STATE_IN_AIR
+        c.send(mav.extended_sys_state_encode(0, landed))
+        c.send(mav.local_position_ned_encode(self.t_ms, self.pos[0], self.pos[1], self.pos[2],
+                                             self.vel[0], self.vel[1], self.vel[2]))
+
+
+class FakeVehicleTransport:
+    """The ground station's end of a pipe to a FakeVehicle; reading pumps the vehicle."""
+
+    def __init__(self, vehicle: FakeVehicle):
+        self.vehicle = vehicle
+        self._to_gcs: collections.deque[bytes] = collections.deque()
+        self._to_vehicle: collections.deque[bytes] = collections.deque()
+        vehicle_side = _VehicleSide(self)
+        vehicle.conn = Connection(vehicle_side, source_system=1, source_component=1)
+        self.closed = False
+        self._started = False
+
+    def _pump(self) -> None:
+        v = self.vehicle
+        if not self._started:
+            self._started = True
+            v.heartbeat()
+        if v.silent_after_ms is not None and v.t_ms >= v.silent_after_ms:
+            self._to_vehicle.clear()
+            return
+        while self._to_vehicle and not self._to_gcs:
+            data = self._to_vehicle.popleft()
+            for m in v.conn.mav.parse_buffer(data) or []:
+                v.handle(m)
+
+    def read(self) -> bytes:
+        if not self._to_gcs:
+            self._pump()
+        return self._to_gcs.popleft() if self._to_gcs else b""
+
+    def write(self, data: bytes) -> None:
+        self._to_vehicle.append(bytes(data))
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        if not self._to_gcs:
+            self._pump()
+        return bool(self._to_gcs)
+
+    def close(self) -> None:
+        self.closed = True
+
+
+class _VehicleSide:
+    def __init__(self, t: FakeVehicleTransport):
+        self.t = t
+
+    def read(self) -> bytes:
+        return b""
+
+    def write(self, data: bytes) -> None:
+        self.t._to_gcs.append(bytes(data))
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,199 @@
+"""The flight state machine end to end against an in-process lockstep vehicle (fake_vehicle.py):
+what it sends, what it writes, and how it aborts. No sockets except the no-link test."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import socket
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import all as mavlink2
+
+from groundstation.app import cli
+from groundstation.app.flight import FlyOptions, fly
+from groundstation.app.mission import mission_from_dict
+
+from fake_vehicle import FakeVehicle, FakeVehicleTransport
+
+BAND_FORCE_N = 0.3  # the fake's "jet": 0.3 N north within 0.1 m of east = 0
+
+MISSION = {
+    "name": "fake_short",
+    "vehicle": {"mass_kg": 0.154, "max_thrust_n": 4.6, "motor_time_constant_s": 0.0},  # the fake has no motor lag
+    "takeoff_altitude_m": 1.0,
+    "route": {"a_ned_m": [0.0, -0.5, -1.0], "b_ned_m": [0.0, 0.5, -1.0]},
+    "outbound": {"speed_m_s": 0.2},
+    "hold_at_b_s": 0.5,
+    "return": {"speed_m_s": 1.0, "mode": "map"},
+    "map": {"lookahead_s": 0.0},
+}
+
+
+def mission(**changes):
+    data = json.loads(json.dumps(MISSION))
+    for dotted, value in changes.items():
+        node = data
+        *parents, last = dotted.split(".")
+        for p in parents:
+            node = node.setdefault(p, {})
+        node[last] = value
+    return mission_from_dict(data, "fake_short.yaml")
+
+
+def run(tmp_path, m, vehicle=None, name="run", **options):
+    vehicle = vehicle or FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(BAND_FORCE_N, 0.0, 0.0))
+    result = fly(m, FlyOptions(transport=FakeVehicleTransport(vehicle), out_dir=tmp_path / name, dashboard=False,
+                               write_plots=options.pop("write_plots", False), quiet=True, **options))
+    return result, vehicle
+
+
+def rows(run_dir):
+    with open(run_dir / "flight.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def rmse_by_hand(rs, phase):
+    e2 = [sum((float(r[f"pos_{a}_m"]) - float(r[f"ref_{a}_m"])) ** 2 for a in "ned") for r in rs if r["phase"] == phase]
+    return math.sqrt(sum(e2) / len(e2))
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("flight")
+    return run(tmp, mission(), write_plots=True)
+
+
+def test_a_flight_writes_every_file(flown):
+    result, _ = flown
+    assert result.exit_code == 0 and not result.aborted
+    for name in ("flight.csv", "map.npz", "telemetry.tlog", "report.json"):
+        assert (result.run_dir / name).stat().st_size > 0, name
+    assert sorted(p.name for p in (result.run_dir / "plots").glob("*.png")) == ["error.png", "force.png",
+                                                                               "topview.png"]
+
+
+def test_report_rmse_is_the_rmse_of_the_log(flown):
+    result, _ = flown
+    report = json.loads((result.run_dir / "report.json").read_text())
+    rs = rows(result.run_dir)
+    assert report["aborted"] is False and report["abort_reason"] is None
+    assert report["mission"] == "fake_short" and report["return_mode"] == "map"
+    for leg in ("outbound", "return"):
+        assert report["legs"][leg]["rmse_m"] == pytest.approx(rmse_by_hand(rs, leg), rel=1e-9)
+        assert report["legs"][leg]["samples"] == sum(r["phase"] == leg for r in rs)
+    assert report["legs"]["return"]["speed_m_s"] == 1.0
+
+
+def test_phases_come_in_order_one_row_per_tick(flown):
+    result, _ = flown
+    rs = rows(result.run_dir)
+    order = [p for i, p in enumerate(r["phase"] for r in rs) if i == 0 or p != rs[i - 1]["phase"]]
+    assert order == ["takeoff", "outbound", "hold", "return", "land"]
+    t = np.array([float(r["t_s"]) for r in rs])
+    assert np.allclose(np.diff(t), 0.02)  # lockstep: exactly one row per 20 ms tick
+
+
+def test_the_vehicle_was_flown_as_px4_expects(flown):
+    _, vehicle = flown
+    cmds = [c for c, _ in vehicle.commands]
+    set_mode = [p for c, p in vehicle.commands if c == mavlink2.MAV_CMD_DO_SET_MODE]
+    assert set_mode == [(1.0, 6.0, 0.0)]  # OFFBOARD, once
+    assert cmds.index(mavlink2.MAV_CMD_DO_SET_MODE) < cmds.index(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM)
+    assert vehicle.setpoints >= 5  # streamed before the mode switch (the fake refuses otherwise)
+    assert not vehicle.armed and vehicle.pos[2] == 0.0  # landed and disarmed
+    assert math.hypot(vehicle.pos[0], vehicle.pos[1] + 0.5) < 0.05  # back at A
+
+
+def test_map_holds_the_outbound_with_the_band_force(flown):
+    result, _ = flown
+    data = np.load(result.run_dir / "map.npz")
+    meta = json.loads(str(data["meta"]))
+    rs = rows(result.run_dir)
+    assert len(data["t_s"]) == sum(r["phase"] == "outbound" for r in rs)
+    assert meta["complete"] is True and meta["mission"] == "fake_short"
+    pos, force = data["pos_ned_m"], data["force_ned_n"]
+    inside = np.abs(pos[:, 1]) < 0.05
+    outside = np.abs(pos[:, 1]) > 0.3
+    # 0.2 m/s through the 0.2 m band: a second, 12 filter time constants, so the estimate settles
+    assert np.max(force[inside, 0]) == pytest.approx(BAND_FORCE_N, rel=0.05)
+    assert np.max(np.abs(force[outside])) < 0.02
+
+
+def test_map_mode_feeds_the_record_forward_on_the_return_only(flown):
+    result, _ = flown
+    rs = rows(result.run_dir)
+    ff = {p: max(abs(float(r["fd_ff_n_n"])) for r in rs if r["phase"] == p) for p in ("outbound", "return")}
+    assert ff["outbound"] == 0.0
+    assert ff["return"] == pytest.approx(BAND_FORCE_N, rel=0.05)
+
+
+def test_pd_return_feeds_nothing_forward(tmp_path):
+    result, _ = run(tmp_path, mission(**{"return.mode": "pd"}))
+    assert not result.aborted
+    assert all(float(r["fd_ff_n_n"]) == 0.0 for r in rows(result.run_dir))
+
+
+def test_tracking_error_beyond_the_limit_lands_and_exits_4(tmp_path):
+    result, vehicle = run(tmp_path, mission(**{"safety.max_tracking_error_m": 0.0005}))
+    assert result.aborted and result.exit_code == 4
+    assert "tracking error" in result.abort_reason and "max_tracking_error_m 0.0005" in result.abort_reason
+    report = json.loads((result.run_dir / "report.json").read_text())
+    assert report["aborted"] is True and report["abort_reason"] == result.abort_reason
+    assert mavlink2.MAV_CMD_NAV_LAND in [c for c, _ in vehicle.commands]
+    assert not vehicle.armed and vehicle.pos[2] == 0.0  # the fake's AUTO.LAND brought it down
+    assert rows(result.run_dir)[-1]["phase"] == "land"  # setpoints kept flowing (lockstep clock ran)
+
+
+def test_geofence_breach_aborts(tmp_path):
+    strong = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(1.5, 0.0, 0.0))
+    m = mission(**{"safety.geofence_max_ned_m": [0.1, 2.0, 0.5], "safety.max_tracking_error_m": 5.0})
+    result, vehicle = run(tmp_path, m, strong)
+    assert result.aborted and result.abort_reason.startswith("geofence breach")
+    assert not vehicle.armed
+
+
+def test_link_loss_aborts_and_still_writes_the_run(tmp_path):
+    quiet = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0))
+    quiet.silent_after_ms = 4000
+    result, _ = run(tmp_path, mission(**{"safety.link_timeout_s": 0.2}), quiet)
+    assert result.aborted and result.abort_reason.startswith("link lost")
+    report = json.loads((result.run_dir / "report.json").read_text())
+    assert report["aborted"] is True
+    rs = rows(result.run_dir)
+    assert {r["phase"] for r in rs} == {"takeoff"}  # the vehicle went quiet 4 s after boot, during the take-off
+    assert 3.0 < float(rs[-1]["t_s"]) < 4.0
+
+
+def test_refused_offboard_aborts_before_takeoff(tmp_path):
+    stubborn = FakeVehicle(refuse_offboard=True)
+    result, vehicle = run(tmp_path, mission(), stubborn)
+    assert result.aborted and "OFFBOARD refused" in result.abort_reason and "MAV_RESULT_DENIED" in result.abort_reason
+    assert rows(result.run_dir) == [] and not vehicle.armed
+    assert json.loads((result.run_dir / "report.json").read_text())["legs"] == {}
+
+
+def test_oracle_needs_the_simulators_truth(tmp_path):
+    real = FakeVehicle(send_true_fd=False)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "oracle"}), real)
+    assert result.aborted and "TRUE_FD" in result.abort_reason and not vehicle.armed
+
+
+def test_oracle_uses_the_truth(tmp_path):
+    result, _ = run(tmp_path, mission(**{"return.mode": "oracle"}))
+    assert not result.aborted and result.report["return_mode"] == "oracle"
+
+
+def test_no_heartbeat_exits_3(tmp_path, capsys):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    path = tmp_path / "m.yaml"
+    path.write_text(json.dumps(MISSION))
+    code = cli.main(["fly", str(path), "--connect", f"udpin:127.0.0.1:{port}", "--heartbeat-timeout", "0.3",
+                     "--no-dashboard", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == 3
+    assert f"no heartbeat from a vehicle on udpin:127.0.0.1:{port} within 0.3 s" in err
