@@ -143,3 +143,24 @@ def test_20_deg_tilt_step_settles_within_0_3_s_with_little_overshoot():
     assert all(abs(r - step) <= 0.05 * step for r in settled)
     assert max(rolls) < 1.2 * step
     assert rolls[int(0.1 / Simulator.DT_S)] > 0.5 * step     # and it does move promptly
+
+
+def test_recovers_level_after_a_large_rate_kick():
+    """A 20 rad/s roll and 5 rad/s yaw kick in hover (a collision, say). The rate loop alone lets
+    the roll rate decay with tau_rate = 0.04 s, i.e. the vehicle rolls on by about
+    20 rad/s * 0.04 s = 0.8 rad (46 deg), less with the attitude loop already pulling back and
+    well inside the mixer's authority (about 1300 rad/s^2 of roll acceleration, 500 asked); then
+    the thrust direction returns with tau_xy = 0.1 s: level within 2 deg 0.5 s after the kick."""
+    sim, hover = _hover_sim()
+    d = sim.dynamics
+    d.rate_frd_rad_s[0] = 20.0
+    d.rate_frd_rad_s[2] = 5.0
+    tilts = []
+    for k in range(250):
+        if k % 10 == 0:
+            sim.set_attitude_target(LEVEL, hover)
+        sim.step()
+        tilts.append(math.degrees(tilt_rad(d.q_wxyz)))
+    assert max(tilts) < 60.0
+    assert tilts[-1] < 2.0
+    assert sim.snapshot().in_air
