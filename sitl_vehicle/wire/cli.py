@@ -1,0 +1,166 @@
+"""``sitl``: run the simulated vehicle behind its two MAVLink links.
+
+    sitl [--world NAME|PATH] [--lockstep] [--seed N] [--api-url URL] [--gcs-url URL]
+         [--signing-key-file F] [--spawn N,E[,D]] [--params FILE] [--home LAT,LON,ALT]
+
+Exit codes: 0 stopped by SIGINT/SIGTERM; 2 bad input (the message names the file/option,
+the key and the problem).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import socket
+import sys
+from pathlib import Path
+from typing import Sequence
+
+from sitl_vehicle.wire.errors import CliValueError, SigningKeyError, WireError
+from sitl_vehicle.wire.geo import GeoPoint, LocalProjection
+from sitl_vehicle.wire.link import Link, parse_link_url
+
+DEFAULT_API_URL = "udpout:127.0.0.1:14540"
+DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
+#: Default home (the local NED origin): PX4 SITL's default, Zurich, 488 m AMSL.
+DEFAULT_HOME = "47.397742,8.545594,488.0"
+EXIT_BAD_INPUT = 2
+
+#: MAVLink 2 signing link ids of the two links.
+API_LINK_ID = 0
+GCS_LINK_ID = 1
+
+
+def _floats(option: str, text: str, counts: tuple[int, ...]) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise CliValueError(option, text, "expected comma-separated numbers") from None
+    if len(vals) not in counts:
+        raise CliValueError(option, text, f"expected {' or '.join(str(c) for c in counts)} numbers")
+    if not all(math.isfinite(v) for v in vals):
+        raise CliValueError(option, text, "numbers must be finite")
+    return vals
+
+
+def parse_spawn(text: str) -> tuple[float, float, float]:
+    """``N,E[,D]`` metres NED (D defaults to 0, on the ground)."""
+    v = _floats("--spawn", text, (2, 3))
+    return (v[0], v[1], v[2] if len(v) == 3 else 0.0)
+
+
+def parse_home(text: str) -> GeoPoint:
+    """``LAT,LON,ALT``: degrees, degrees, metres AMSL."""
+    lat, lon, alt = _floats("--home", text, (3,))
+    if not -90.0 <= lat <= 90.0:
+        raise CliValueError("--home", text, f"latitude {lat:g} outside -90..90")
+    if not -180.0 <= lon <= 180.0:
+        raise CliValueError("--home", text, f"longitude {lon:g} outside -180..180")
+    return GeoPoint(lat, lon, alt)
+
+
+def read_signing_key(path: str) -> bytes:
+    """A MAVLink 2 signing key file: exactly 32 raw bytes, or 64 hexadecimal characters
+    (surrounding whitespace allowed). Raises SigningKeyError."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise SigningKeyError(path, exc.strerror or str(exc)) from None
+    if len(data) == 32:
+        return data
+    text = data.strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text.decode("ascii"))
+        except (UnicodeDecodeError, ValueError):
+            pass
+    raise SigningKeyError(path, f"expected 32 raw bytes or 64 hex characters, found {len(data)} bytes")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl", description="windback SITL vehicle: a simulated PX4-like quadrotor "
+                                "in wind, speaking MAVLink 2 over UDP.")
+    p.add_argument("--world", default="still", help="wind world: a packaged name (still, jet, complex, "
+                   "unsteady_jet, ...) or a YAML path (default: still)")
+    p.add_argument("--lockstep", action="store_true", help="advance 20 ms per SET_ATTITUDE_TARGET on the "
+                   "API link, paused otherwise (default: real time)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and turbulence (default 0)")
+    p.add_argument("--api-url", default=DEFAULT_API_URL, help=f"offboard API link (default {DEFAULT_API_URL})")
+    p.add_argument("--gcs-url", default=DEFAULT_GCS_URL, help=f"ground-station link (default {DEFAULT_GCS_URL}); "
+                   "'none' disables it")
+    p.add_argument("--signing-key-file", help="MAVLink 2 signing key: 32 raw bytes or 64 hex characters")
+    p.add_argument("--spawn", default="0,0,0", help="start position N,E[,D] in metres NED (default 0,0,0)")
+    p.add_argument("--spawn-yaw-deg", type=float, default=0.0, help="start heading, degrees (default 0)")
+    p.add_argument("--params", help="vehicle parameter YAML (default: the packaged vehicle_params.yaml)")
+    p.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT of the local NED origin "
+                   f"(default {DEFAULT_HOME}, as PX4 SITL)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)          # exits 2 on unknown options / bad types
+    # the physics packages are imported here so that --help stays fast
+    from sitl_vehicle.params import ParamsError, load_params
+    from sitl_vehicle.physics.wind import WorldError, load_world
+    from sitl_vehicle.simulator import Simulator
+    from sitl_vehicle.wire.server import VehicleServer
+
+    try:
+        if args.seed < 0:
+            raise CliValueError("--seed", str(args.seed), "must be >= 0")
+        spawn = parse_spawn(args.spawn)
+        home = parse_home(args.home)
+        if not math.isfinite(args.spawn_yaw_deg):
+            raise CliValueError("--spawn-yaw-deg", str(args.spawn_yaw_deg), "must be finite")
+        api_url = parse_link_url(args.api_url)
+        gcs_url = None if args.gcs_url.strip().lower() in ("", "none") else parse_link_url(args.gcs_url)
+        key = read_signing_key(args.signing_key_file) if args.signing_key_file else None
+        params = load_params(args.params)
+        world = load_world(args.world, seed=args.seed)
+        sim = Simulator(params, world, seed=args.seed, spawn_ned_m=spawn,
+                        spawn_yaw_rad=math.radians(args.spawn_yaw_deg))
+    except (WireError, ParamsError, WorldError) as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    try:
+        api = Link("api", api_url, signing_key=key, link_id=API_LINK_ID)
+        gcs = Link("gcs", gcs_url, signing_key=key, link_id=GCS_LINK_ID) if gcs_url else None
+    except OSError as exc:
+        print(f"sitl: cannot open link: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    server = VehicleServer(sim, api, gcs, LocalProjection(home), lockstep=args.lockstep)
+
+    wake_r, wake_w = socket.socketpair()
+    wake_r.setblocking(False)
+    wake_w.setblocking(False)
+    signal.set_wakeup_fd(wake_w.fileno())
+    server.set_wakeup_socket(wake_r)
+
+    def _stop(signum: int, frame: object) -> None:
+        server.stop()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+
+    links = " ".join(f"{ep.role} {ep.link.url} (from {ep.link.local_address[0]}:{ep.link.local_address[1]})"
+                     for ep in server.endpoints)
+    print(f"sitl ready: {links}; world {world.name}; {'lockstep' if args.lockstep else 'real-time'}; "
+          f"seed {args.seed}; signing {'on' if key else 'off'}", flush=True)
+    try:
+        server.run()
+    finally:
+        s = server.summary()
+        rejected = ", ".join(f"{k} {v}" for k, v in sorted(s["rejected"].items())) or "none"
+        print(f"sitl stopped: simulated {s['sim_time_s']:.3f} s, {s['steps']} steps, "
+              f"late steps {s['late_steps']} (slipped {s['slipped_steps']}), messages in {s['messages_in']} "
+              f"out {s['messages_out']}, rejected inputs: {rejected}; wire {s['wire_us_per_tick']:.0f} us "
+              f"per 20 ms tick, simulator {s['sim_us_per_step']:.0f} us per step", flush=True)
+        for ep in server.endpoints:
+            ep.link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

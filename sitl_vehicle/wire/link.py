@@ -1,0 +1,273 @@
+"""One MAVLink 2 endpoint over UDP: framing, optional signing, the peer it answers, an outbox.
+
+The vehicle has two of these (the API link and the GCS link). A link sends from its own
+socket; whoever writes to that socket becomes the peer it answers (like PX4, which learns
+the partner address from incoming traffic). Outgoing frames are collected in an outbox and
+sent as few datagrams as possible (PX4 also packs several messages into one UDP datagram);
+the order of frames is kept, and frames queued with ``last=True`` (LOCAL_POSITION_NED, the
+end of a tick for the ground station) go after all others of the same flush.
+
+Decoding uses pymavlink's parser; encoding of the telemetry streams uses a lean framing
+path (`queue_payload`) that produces byte-identical MAVLink 2 frames without building
+pymavlink message objects.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import socket
+import struct
+import time
+from dataclasses import dataclass
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_vehicle.wire.errors import LinkUrlError
+
+#: Largest datagram the outbox builds (bytes). Below the Ethernet MTU less IP/UDP headers,
+#: so that a link to another machine is never fragmented.
+DATAGRAM_LIMIT_BYTES = 1400
+
+#: MAVLink 2 signing timestamps count 10 microseconds since 2015-01-01 00:00 UTC.
+SIGNING_EPOCH_UNIX_S = 1420070400
+
+#: Messages accepted unsigned when signing is on: they carry no command and no setpoint.
+UNSIGNED_ALLOWED_MSG_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_TS = struct.Struct("<BQ")
+_MAGIC_V2 = 0xFD
+
+try:  # pymavlink's own C-speed CRC-16/MCRF4XX (a pymavlink dependency)
+    from fastcrc import crc16 as _fastcrc16
+
+    def _crc16_mcrf4xx(data: bytes) -> int:
+        return _fastcrc16.mcrf4xx(data, 0xFFFF)
+except ImportError:  # pragma: no cover - fallback when pymavlink runs without fastcrc
+    def _crc16_mcrf4xx(data: bytes) -> int:
+        return mavlink.x25crc(data).crc
+
+
+@dataclass(frozen=True)
+class LinkUrl:
+    """A parsed endpoint address: ``udpout:HOST:PORT`` (send there first, then answer the
+    latest writer) or ``udpin:HOST:PORT`` (bind there, answer the latest writer)."""
+
+    mode: str
+    host: str
+    port: int
+
+    def __str__(self) -> str:
+        return f"{self.mode}:{self.host}:{self.port}"
+
+
+def parse_link_url(url: str) -> LinkUrl:
+    """Parse ``udpout:HOST:PORT`` or ``udpin:HOST:PORT`` (also accepted: ``udp:`` = udpin,
+    pymavlink's spelling). Raises LinkUrlError naming the URL."""
+    parts = url.strip().split(":")
+    if len(parts) != 3:
+        raise LinkUrlError(url, "expected udpout:HOST:PORT or udpin:HOST:PORT")
+    mode, host, port_text = parts
+    mode = {"udp": "udpin"}.get(mode, mode)
+    if mode not in ("udpout", "udpin"):
+        raise LinkUrlError(url, f"unknown scheme {mode!r} (udpout or udpin)")
+    if not host:
+        raise LinkUrlError(url, "missing host")
+    try:
+        port = int(port_text)
+    except ValueError:
+        raise LinkUrlError(url, f"port {port_text!r} is not an integer") from None
+    if not 0 < port < 65536:
+        raise LinkUrlError(url, f"port {port} outside 1..65535")
+    return LinkUrl(mode, host, port)
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp for the current wall-clock time (10 us units since 2015)."""
+    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+class Link:
+    """A MAVLink 2 endpoint on one UDP socket.
+
+    Parameters
+    ----------
+    name : str
+        ``"api"`` or ``"gcs"``; used in counters and messages.
+    url : LinkUrl
+        Where to send first (udpout) or where to bind (udpin).
+    system_id, component_id : int
+        Our MAVLink address (1, 1 for the autopilot).
+    signing_key : bytes | None
+        32-byte MAVLink 2 signing key. With a key, every outgoing frame is signed and incoming
+        frames that are unsigned or wrongly signed are dropped (counted in
+        ``rx_signature_rejected``), except HEARTBEAT and RADIO_STATUS.
+    link_id : int
+        MAVLink 2 signing link id of this endpoint.
+    """
+
+    def __init__(self, name: str, url: LinkUrl, system_id: int = 1, component_id: int = 1,
+                 signing_key: bytes | None = None, link_id: int = 0) -> None:
+        self.name = name
+        self.url = url
+        self.system_id = system_id
+        self.component_id = component_id
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        if url.mode == "udpin":
+            self.sock.bind((url.host, url.port))
+            self.peer: tuple[str, int] | None = None
+        else:
+            self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
+            self.peer = (socket.gethostbyname(url.host), url.port)
+        self.sock.setblocking(False)
+        self.mav = mavlink.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            sg = self.mav.signing
+            sg.secret_key = bytes(signing_key)
+            sg.link_id = link_id
+            sg.sign_outgoing = True
+            sg.timestamp = signing_timestamp_now()
+            sg.allow_unsigned_callback = self._allow_unsigned
+        self._frames: list[bytes] = []
+        self._tail: list[bytes] = []
+        # counters
+        self.rx_datagrams = 0
+        self.rx_messages = 0
+        self.rx_bad = 0              # garbage, bad CRC, truncated frames
+        self.rx_signature_rejected = 0
+        self.tx_messages = 0
+        self.tx_datagrams = 0
+        self.tx_errors = 0
+
+    # -- address ---------------------------------------------------------------------------
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def close(self) -> None:
+        self.sock.close()
+
+    # -- receive ---------------------------------------------------------------------------
+    def _allow_unsigned(self, mav: object, msg_id: int) -> bool:
+        if msg_id in UNSIGNED_ALLOWED_MSG_IDS:
+            return True
+        self.rx_signature_rejected += 1
+        return False
+
+    def receive(self) -> list[mavlink.MAVLink_message]:
+        """Read every pending datagram and return the valid messages in arrival order.
+
+        Each datagram is parsed on its own (a truncated frame at its end is dropped, never
+        joined with the next datagram). Bad data is counted in ``rx_bad``, not returned.
+        The sender of the latest datagram that held a valid message becomes the peer.
+        """
+        out: list[mavlink.MAVLink_message] = []
+        mav = self.mav
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return out
+            except OSError as exc:  # ICMP port unreachable from an earlier send, etc.
+                if exc.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    continue
+                return out
+            self.rx_datagrams += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+            try:
+                msgs = mav.parse_buffer(data) or []
+            except Exception:  # pymavlink raising despite robust parsing: count, never die
+                self.rx_bad += 1
+                continue
+            good = False
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    if getattr(m, "reason", "") != "Invalid signature":
+                        self.rx_bad += 1
+                    continue
+                good = True
+                self.rx_messages += 1
+                out.append(m)
+            if mav.buf_len() > 0:
+                self.rx_bad += 1  # truncated frame at the end of the datagram
+            if good:
+                self.peer = addr
+
+    # -- send ------------------------------------------------------------------------------
+    def write(self, buf: bytes) -> None:
+        """File-like sink for pymavlink's ``MAVLink.send``: queue one packed frame."""
+        self._frames.append(bytes(buf))
+        self.tx_messages += 1
+
+    def send(self, msg: mavlink.MAVLink_message) -> None:
+        """Queue a pymavlink message object (used for the infrequent messages)."""
+        self.mav.send(msg)
+
+    def queue_payload(self, msg_id: int, crc_extra: int, payload: bytes, last: bool = False) -> None:
+        """Frame a packed payload as MAVLink 2 (trailing zeros trimmed, CRC, signature) and queue it.
+
+        Byte-identical to pymavlink's ``MAVLink_message.pack`` for the same sequence number.
+        """
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:
+            n -= 1
+        if n != len(payload):
+            payload = payload[:n]
+        mav = self.mav
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        head = _HEADER.pack(_MAGIC_V2, n, 1 if self.signed else 0, 0, seq, self.system_id,
+                            self.component_id, msg_id & 0xFFFF, msg_id >> 16)
+        body = head + payload
+        frame = body + _CRC.pack(_crc16_mcrf4xx(body[1:] + bytes((crc_extra,))))
+        if self.signed:
+            sg = mav.signing
+            frame += _SIGN_TS.pack(sg.link_id, sg.timestamp)[:7]
+            frame += hashlib.sha256(sg.secret_key + frame).digest()[:6]
+            sg.timestamp += 1
+        (self._tail if last else self._frames).append(frame)
+        self.tx_messages += 1
+
+    @property
+    def pending(self) -> int:
+        return len(self._frames) + len(self._tail)
+
+    def flush(self) -> None:
+        """Send the queued frames to the peer, packed into datagrams of at most
+        DATAGRAM_LIMIT_BYTES, in queue order with the ``last`` frames at the end."""
+        if not self._frames and not self._tail:
+            return
+        frames = self._frames + self._tail if self._tail else self._frames
+        self._frames = []
+        self._tail = []
+        if self.peer is None:
+            return
+        chunk: list[bytes] = []
+        size = 0
+        for f in frames:
+            if size + len(f) > DATAGRAM_LIMIT_BYTES and chunk:
+                self._sendto(b"".join(chunk))
+                chunk, size = [], 0
+            chunk.append(f)
+            size += len(f)
+        if chunk:
+            self._sendto(b"".join(chunk))
+
+    def _sendto(self, data: bytes) -> None:
+        try:
+            self.sock.sendto(data, self.peer)
+            self.tx_datagrams += 1
+        except OSError:  # nobody listening (ICMP), buffer full: telemetry is best effort
+            self.tx_errors += 1
+

@@ -1,0 +1,623 @@
+"""The vehicle's MAVLink side: runs the simulator's 500 Hz steps, streams telemetry on each
+link, and answers commands, setpoints, parameters and the small services clients probe.
+
+One process, one thread. Between steps the server receives from both links and handles
+each message in arrival order; no handler exception ever leaves the loop (it is counted).
+In real time the steps are paced by ``clock.RealTimePacer``; in lockstep each
+SET_ATTITUDE_TARGET on the API link advances the simulation LOCKSTEP_STEPS_PER_SETPOINT
+steps and the streams that fell due are then sent as one bundle, LOCAL_POSITION_NED last.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import socket
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_vehicle.wire.clock import LOCKSTEP_STEPS_PER_SETPOINT, RealTimePacer, WallTimer
+from sitl_vehicle.wire.geo import LocalProjection
+from sitl_vehicle.wire.link import Link
+from sitl_vehicle.wire.params_protocol import ParamTable, param_value_message
+from sitl_vehicle.wire.setpoint import (IGNORE_ATTITUDE, AttitudeSetpoint, SetpointRejected,
+                                        parse_set_attitude_target)
+from sitl_vehicle.wire import streams as st
+
+M = mavlink
+
+#: Shortest simulated time between two STATUSTEXTs about the same kind of rejected input (s).
+REJECT_TEXT_INTERVAL_S = 1.0
+
+#: MAV_CMD_COMPONENT_ARM_DISARM param2 magic number that forces arming/disarming (PX4, ArduPilot).
+FORCE_ARM_MAGIC = 21196
+
+#: AUTOPILOT_VERSION.capabilities (MAV_PROTOCOL_CAPABILITY_*).
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+
+#: AUTOPILOT_VERSION.flight_sw_version, PX4 encoding (major << 24 | minor << 16 | patch << 8 | 0xFF release).
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF
+
+#: AUTOPILOT_VERSION.uid: "windback" in ASCII, fixed so that runs are reproducible.
+VEHICLE_UID = int.from_bytes(b"windback", "big")
+
+# MAVLink FTP opcodes and NAK error codes (mavlink.io/en/services/ftp.html).
+FTP_OP_TERMINATE_SESSION = 1
+FTP_OP_RESET_SESSIONS = 2
+FTP_OP_OPEN_FILE_RO = 4
+FTP_OP_ACK = 128
+FTP_OP_NAK = 129
+FTP_ERR_UNKNOWN_COMMAND = 7
+FTP_ERR_FILE_NOT_FOUND = 10
+
+# PX4 main modes (custom_mode main) the server needs to name.
+PX4_MAIN_OFFBOARD = 6
+
+
+@dataclass
+class Endpoint:
+    """A link together with its stream schedule and wall-clock heartbeat."""
+
+    role: str
+    link: Link
+    schedule: st.StreamSchedule
+    heartbeat: WallTimer
+
+
+@dataclass
+class Tally:
+    """What the server counts for the exit summary."""
+
+    rejected: Counter = field(default_factory=Counter)   # reason kind -> count
+    ignored: Counter = field(default_factory=Counter)    # messages not for us / not handled
+    handler_errors: int = 0
+    setpoints: int = 0
+    commands: int = 0
+    sim_step_s: float = 0.0      # wall time spent in Simulator.step
+    wire_step_s: float = 0.0     # wall time spent building/queuing streams after steps
+    flush_s: float = 0.0         # wall time spent packing datagrams and sending
+    advances: int = 0            # lockstep advances (20 ms ticks)
+
+
+class VehicleServer:
+    """MAVLink server around one Simulator.
+
+    Parameters
+    ----------
+    sim : Simulator (the facade in ``sitl_vehicle.simulator``; anything with its interface).
+    api, gcs : the two links (gcs may be None).
+    projection : geodetic frame of the local NED origin (home).
+    lockstep : advance only on SET_ATTITUDE_TARGET from the API link.
+    now : monotonic wall clock (s), injectable for tests.
+    """
+
+    def __init__(self, sim: Any, api: Link, gcs: Link | None, projection: LocalProjection,
+                 lockstep: bool = False, now: Callable[[], float] = time.monotonic,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.sim = sim
+        self.lockstep = lockstep
+        self.now = now
+        self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
+        self.ctx = st.StreamContext(projection)
+        self.step_us = int(round(sim.DT_S * 1e6))
+        self.t_us = int(round(getattr(sim, "t_s", 0.0) * 1e6))
+        self.steps = 0
+        self.endpoints: list[Endpoint] = []
+        for role, link in (("api", api), ("gcs", gcs)):
+            if link is not None:
+                self.endpoints.append(Endpoint(role, link, st.StreamSchedule(role), WallTimer(1.0, now)))
+        self.params = ParamTable(sim)
+        self.last_setpoint: AttitudeSetpoint | None = None
+        self.tally = Tally()
+        self.pacer: RealTimePacer | None = None
+        self._stop = False
+        self._wake: socket.socket | None = None
+        self._reject_text_t_us: dict[str, int] = {}
+        self._statustext_id = 0
+        self._boot_wall_s = now()
+        self._handlers = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: None,
+            M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: self._on_set_attitude_target,
+            M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
+            M.MAVLINK_MSG_ID_COMMAND_INT: self._on_command_int,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self._on_param_request_list,
+            M.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self._on_param_request_read,
+            M.MAVLINK_MSG_ID_PARAM_SET: self._on_param_set,
+            M.MAVLINK_MSG_ID_FILE_TRANSFER_PROTOCOL: self._on_ftp,
+            M.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._on_mission_request_list,
+            M.MAVLINK_MSG_ID_MISSION_COUNT: self._on_mission_upload,
+            M.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: self._on_mission_clear_all,
+            M.MAVLINK_MSG_ID_MISSION_REQUEST_INT: self._on_mission_request_item,
+            M.MAVLINK_MSG_ID_MISSION_REQUEST: self._on_mission_request_item,
+            M.MAVLINK_MSG_ID_TIMESYNC: self._on_timesync,
+            M.MAVLINK_MSG_ID_PING: self._on_ping,
+            M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._on_request_data_stream,
+            M.MAVLINK_MSG_ID_SET_MODE: self._on_set_mode,
+        }
+        self._commands: dict[int, Callable[[Endpoint, tuple[float, ...]], tuple[int, str | None, list]]] = {
+            M.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm_disarm,
+            M.MAV_CMD_DO_SET_MODE: self._cmd_do_set_mode,
+            M.MAV_CMD_NAV_LAND: self._cmd_nav_land,
+            M.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_message_interval,
+            M.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_message_interval,
+            M.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_request_autopilot_capabilities,
+            M.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._cmd_request_protocol_version,
+            M.MAV_CMD_GET_HOME_POSITION: self._cmd_get_home_position,
+        }
+
+    # == loop ===================================================================================
+    def set_wakeup_socket(self, sock: socket.socket) -> None:
+        """A socket whose readability interrupts the wait (signal.set_wakeup_fd's other end)."""
+        self._wake = sock
+
+    def stop(self) -> None:
+        self._stop = True
+
+    def run(self) -> None:
+        """Run until ``stop()``: lockstep or real time."""
+        if self.lockstep:
+            while not self._stop:
+                self.poll(min(0.5, self._heartbeat_wait_s()))
+                self.send_heartbeats()
+            return
+        pacer = self.pacer = RealTimePacer(self.sim.DT_S, self.now)
+        while not self._stop:
+            wait = pacer.wait_s()
+            if wait > 0.0:
+                self.poll(min(wait, self._heartbeat_wait_s()))
+                self.send_heartbeats()
+                continue
+            pacer.begin_step()
+            self.step()
+            self.flush()
+            self.send_heartbeats()
+            if pacer.wait_s() <= 0.0:   # behind: still take input between steps
+                self.poll(0.0)
+
+    def _heartbeat_wait_s(self) -> float:
+        return max(0.0, min((ep.heartbeat.wait_s() for ep in self.endpoints), default=1.0))
+
+    def poll(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for input, then handle everything that arrived."""
+        socks: list[Any] = [ep.link.sock for ep in self.endpoints]
+        if self._wake is not None:
+            socks.append(self._wake)
+        try:
+            readable, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+        except InterruptedError:  # pragma: no cover - PEP 475 retries; kept for safety
+            return
+        for ep in self.endpoints:
+            if ep.link.sock in readable:
+                self.receive(ep)
+        if self._wake is not None and self._wake in readable:
+            try:
+                self._wake.recv(4096)
+            except OSError:
+                pass
+
+    def receive(self, ep: Endpoint) -> None:
+        """Handle every message pending on one link, then send the answers."""
+        for msg in ep.link.receive():
+            self.dispatch(ep, msg)
+        self.flush()
+
+    def dispatch(self, ep: Endpoint, msg: Any) -> None:
+        """Handle one decoded message; exceptions are counted, never raised."""
+        try:
+            msg_id = msg.get_msgId()
+            if msg_id not in self._handlers:
+                self.tally.ignored[msg.get_type()] += 1
+                return
+            handler = self._handlers[msg_id]
+            if handler is not None:
+                handler(ep, msg)
+        except Exception as exc:  # a handler bug must not stop the vehicle
+            self.tally.handler_errors += 1
+            if self.tally.handler_errors <= 5:
+                self.log(f"sitl: error handling {msg.get_type()} on {ep.role} link: {exc!r}")
+
+    # == simulation steps and streams ===========================================================
+    def step(self) -> None:
+        """One simulator step, then queue the STATUSTEXTs and the streams that fell due."""
+        t0 = time.perf_counter()
+        self.sim.step()
+        t1 = time.perf_counter()
+        self.steps += 1
+        t_us = self.t_us = self.t_us + self.step_us
+        texts = self.sim.pop_status_texts()
+        if texts:
+            for severity, text in texts:
+                self.queue_statustext(severity, text)
+        snap = None
+        built: dict[int, bytes] = {}
+        for ep in self.endpoints:
+            sched = ep.schedule
+            if t_us < sched.next_any_us:
+                continue
+            due = sched.due(t_us)
+            if not due:
+                continue
+            if snap is None:
+                snap = self.sim.snapshot()
+            streams = sched.streams
+            link = ep.link
+            for i in due:
+                sd = streams[i]
+                payload = built.get(i)
+                if payload is None:
+                    payload = built[i] = sd.build(snap, t_us, self.ctx)
+                link.queue_payload(sd.msg_id, sd.crc_extra, payload, sd.last)
+        t2 = time.perf_counter()
+        self.tally.sim_step_s += t1 - t0
+        self.tally.wire_step_s += t2 - t1
+
+    def advance(self, n_steps: int) -> None:
+        """Run ``n_steps`` steps and send what fell due as one bundle per link (lockstep tick)."""
+        for _ in range(n_steps):
+            self.step()
+        self.tally.advances += 1
+        self.flush()
+
+    def flush(self) -> None:
+        t0 = time.perf_counter()
+        for ep in self.endpoints:
+            ep.link.flush()
+        self.tally.flush_s += time.perf_counter() - t0
+
+    def send_heartbeats(self) -> None:
+        """HEARTBEAT on each link whose wall-clock period elapsed."""
+        snap = None
+        for ep in self.endpoints:
+            if ep.heartbeat.due():
+                if snap is None:
+                    snap = self.sim.snapshot()
+                hb = st.HEARTBEAT
+                ep.link.queue_payload(hb.msg_id, hb.crc_extra, hb.build(snap, self.t_us, self.ctx))
+                ep.link.flush()
+
+    # == output helpers ==========================================================================
+    def queue_statustext(self, severity: int, text: str, only: Endpoint | None = None) -> None:
+        """STATUSTEXT on every link (or ``only`` one); texts over 50 bytes go in chunks."""
+        data = text.encode("ascii", errors="replace")
+        chunks = [data[i:i + 50] for i in range(0, max(len(data), 1), 50)]
+        if len(chunks) > 1:
+            self._statustext_id = self._statustext_id % 0xFFFF + 1
+            msg_id = self._statustext_id
+        else:
+            msg_id = 0
+        for ep in self.endpoints if only is None else (only,):
+            for seq, chunk in enumerate(chunks):
+                ep.link.send(ep.link.mav.statustext_encode(severity, chunk, msg_id, seq))
+            if len(chunks) > 1 and len(chunks[-1]) == 50:   # terminate a chunked text exactly 50*k long
+                ep.link.send(ep.link.mav.statustext_encode(severity, b"", msg_id, len(chunks)))
+
+    def _reject(self, kind: str, text: str) -> None:
+        """Count a rejected input; STATUSTEXT at most once per REJECT_TEXT_INTERVAL_S per kind."""
+        self.tally.rejected[kind] += 1
+        last = self._reject_text_t_us.get(kind)
+        if last is None or self.t_us - last >= REJECT_TEXT_INTERVAL_S * 1e6:
+            self._reject_text_t_us[kind] = self.t_us
+            self.queue_statustext(M.MAV_SEVERITY_WARNING, text)
+
+    def _emit_sim_texts(self) -> list[str]:
+        """Send the simulator's pending announcements now (command answers); return them."""
+        texts = self.sim.pop_status_texts()
+        for severity, text in texts:
+            self.queue_statustext(severity, text)
+        return [t for _, t in texts]
+
+    def _for_us(self, target_system: int, target_component: int) -> bool:
+        ep = self.endpoints[0].link
+        return target_system in (0, ep.system_id) and target_component in (0, ep.component_id)
+
+    # == setpoints ===============================================================================
+    def _on_set_attitude_target(self, ep: Endpoint, msg: Any) -> None:
+        sysid = ep.link.system_id
+        if msg.target_system not in (0, sysid) or msg.target_component not in (0, ep.link.component_id):
+            self._reject("wrong_target", f"setpoint for {msg.target_system}/{msg.target_component} ignored "
+                                         f"(this is {sysid}/{ep.link.component_id})")
+            return
+        self.tally.setpoints += 1
+        mask = int(msg.type_mask)
+        current_q = (1.0, 0.0, 0.0, 0.0)
+        if mask & IGNORE_ATTITUDE and (self.last_setpoint is None or self.last_setpoint.q_wxyz is None):
+            current_q = tuple(self.sim.snapshot().q_wxyz)
+        try:
+            sp = parse_set_attitude_target(msg.q, msg.thrust, mask,
+                                           (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+                                           self.last_setpoint, current_q)
+            self.sim.set_attitude_target(sp.q_wxyz, sp.thrust_norm, sp.body_rate_frd_rad_s)
+            self.last_setpoint = sp
+        except SetpointRejected as exc:
+            self._reject("setpoint_invalid", exc.reason + ", keeping last valid")
+        except ValueError as exc:   # the simulator's own validation
+            self._reject("setpoint_invalid", f"setpoint rejected: {exc}, keeping last valid")
+        if self.lockstep and ep.role == "api":
+            self.advance(LOCKSTEP_STEPS_PER_SETPOINT)
+
+    # == commands ================================================================================
+    def _on_command_long(self, ep: Endpoint, msg: Any) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command(ep, msg, params)
+
+    def _on_command_int(self, ep: Endpoint, msg: Any) -> None:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+        self._command(ep, msg, params)
+
+    def _command(self, ep: Endpoint, msg: Any, params: tuple[float, ...]) -> None:
+        if msg.target_system not in (0, ep.link.system_id):
+            self._reject("wrong_target", f"command {msg.command} for system {msg.target_system} ignored")
+            return
+        if msg.target_component not in (0, ep.link.component_id):
+            self.tally.ignored[f"COMMAND for component {msg.target_component}"] += 1
+            return   # another component of this system would answer
+        self.tally.commands += 1
+        handler = self._commands.get(msg.command)
+        extra: list = []
+        if handler is None:
+            result, reason = M.MAV_RESULT_UNSUPPORTED, None
+            self.tally.rejected["unsupported_command"] += 1
+        else:
+            result, reason, extra = handler(ep, params)
+        for out in extra:
+            out()
+        ep.link.send(ep.link.mav.command_ack_encode(msg.command, result, 0, 0,
+                                                    msg.get_srcSystem(), msg.get_srcComponent()))
+        announced = self._emit_sim_texts()
+        if reason and result != M.MAV_RESULT_ACCEPTED and reason not in announced:
+            self.queue_statustext(M.MAV_SEVERITY_WARNING, reason)
+
+    def _cmd_arm_disarm(self, ep: Endpoint, p: tuple[float, ...]):
+        if p[0] not in (0.0, 1.0):
+            return M.MAV_RESULT_DENIED, f"ARM_DISARM param1 {p[0]:g} (0 or 1)", []
+        force = int(round(p[1])) == FORCE_ARM_MAGIC if math.isfinite(p[1]) else False
+        out = self.sim.arm(p[0] == 1.0, force=force)
+        if out.accepted:
+            return M.MAV_RESULT_ACCEPTED, None, []
+        return M.MAV_RESULT_TEMPORARILY_REJECTED, out.reason, []
+
+    def _cmd_do_set_mode(self, ep: Endpoint, p: tuple[float, ...]):
+        if not all(math.isfinite(v) for v in p[:3]):
+            return M.MAV_RESULT_DENIED, "DO_SET_MODE: parameters not finite", []
+        base = int(p[0])
+        if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return M.MAV_RESULT_DENIED, "DO_SET_MODE needs a PX4 custom mode (param1 bit 1)", []
+        main, sub = int(p[1]), int(p[2])
+        return self._set_mode(main, sub)
+
+    def _set_mode(self, main: int, sub: int):
+        out = self.sim.set_mode(main, sub)
+        if out.accepted:
+            return M.MAV_RESULT_ACCEPTED, None, []
+        if main == PX4_MAIN_OFFBOARD:   # can succeed once setpoints stream: retry later
+            return M.MAV_RESULT_TEMPORARILY_REJECTED, out.reason, []
+        return M.MAV_RESULT_DENIED, out.reason, []
+
+    def _cmd_nav_land(self, ep: Endpoint, p: tuple[float, ...]):
+        out = self.sim.land()
+        if out.accepted:
+            return M.MAV_RESULT_ACCEPTED, None, []
+        return M.MAV_RESULT_TEMPORARILY_REJECTED, out.reason, []
+
+    def _cmd_set_message_interval(self, ep: Endpoint, p: tuple[float, ...]):
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return M.MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: parameters not finite", []
+        msg_id, interval = int(p[0]), int(round(p[1]))
+        if interval < -1:
+            return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} us (-1, 0 or > 0)", []
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            period = {-1: 0.0, 0: 1.0}.get(interval, interval / 1e6)
+            ep.heartbeat.set_period(period)
+            return M.MAV_RESULT_ACCEPTED, None, []
+        if ep.schedule.set_interval(msg_id, interval, self.t_us):
+            return M.MAV_RESULT_ACCEPTED, None, []
+        return M.MAV_RESULT_DENIED, f"message {msg_id} is not a stream of this vehicle", []
+
+    def _interval_reply(self, ep: Endpoint, msg_id: int) -> Callable[[], None]:
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            period = ep.heartbeat.period_s
+            interval = int(round(period * 1e6)) if period > 0 else -1
+        else:
+            interval = ep.schedule.interval_us(msg_id)
+        return lambda: ep.link.send(ep.link.mav.message_interval_encode(msg_id, interval))
+
+    def _cmd_get_message_interval(self, ep: Endpoint, p: tuple[float, ...]):
+        if not math.isfinite(p[0]):
+            return M.MAV_RESULT_DENIED, "GET_MESSAGE_INTERVAL: message id not finite", []
+        return M.MAV_RESULT_ACCEPTED, None, [self._interval_reply(ep, int(p[0]))]
+
+    def _cmd_request_message(self, ep: Endpoint, p: tuple[float, ...]):
+        if not math.isfinite(p[0]):
+            return M.MAV_RESULT_DENIED, "REQUEST_MESSAGE: message id not finite", []
+        msg_id = int(p[0])
+        send = self._one_shot(ep, msg_id, p)
+        if send is None:
+            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message {msg_id} not available", []
+        return M.MAV_RESULT_ACCEPTED, None, [send]
+
+    def _cmd_request_autopilot_capabilities(self, ep: Endpoint, p: tuple[float, ...]):
+        return M.MAV_RESULT_ACCEPTED, None, [lambda: self.send_autopilot_version(ep)]
+
+    def _cmd_request_protocol_version(self, ep: Endpoint, p: tuple[float, ...]):
+        return M.MAV_RESULT_ACCEPTED, None, [self._one_shot(ep, st.PROTOCOL_VERSION_MSG_ID, p)]
+
+    def _cmd_get_home_position(self, ep: Endpoint, p: tuple[float, ...]):
+        return M.MAV_RESULT_ACCEPTED, None, [self._one_shot(ep, M.MAVLINK_MSG_ID_HOME_POSITION, p)]
+
+    def _one_shot(self, ep: Endpoint, msg_id: int, p: tuple[float, ...]) -> Callable[[], None] | None:
+        """A sender for REQUEST_MESSAGE ``msg_id`` on ``ep``, or None if not available."""
+        link = ep.link
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return lambda: self.send_autopilot_version(ep)
+        if msg_id == st.PROTOCOL_VERSION_MSG_ID:
+            return lambda: link.queue_payload(msg_id, st.PROTOCOL_VERSION_CRC_EXTRA, st.build_protocol_version())
+        if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
+            return self._interval_reply(ep, int(p[1]) if math.isfinite(p[1]) else -1)
+        if msg_id == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
+            o = self.ctx.projection.origin
+            return lambda: link.send(link.mav.gps_global_origin_encode(
+                int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)), int(round(o.alt_m * 1000)), self.t_us))
+        defs = st.STATE_MESSAGES.get(msg_id)
+        if defs is None:
+            return None
+
+        def send() -> None:
+            snap = self.sim.snapshot()
+            for sd in defs:
+                link.queue_payload(sd.msg_id, sd.crc_extra, sd.build(snap, self.t_us, self.ctx), sd.last)
+        return send
+
+    def send_autopilot_version(self, ep: Endpoint) -> None:
+        link = ep.link
+        link.send(link.mav.autopilot_version_encode(
+            CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, VEHICLE_UID))
+
+    def _on_set_mode(self, ep: Endpoint, msg: Any) -> None:
+        """Legacy SET_MODE (no COMMAND_ACK in the protocol; answered as DO_SET_MODE like PX4)."""
+        if msg.target_system not in (0, ep.link.system_id):
+            return
+        if not msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result, reason = M.MAV_RESULT_DENIED, "SET_MODE needs a PX4 custom mode"
+        else:
+            main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
+            result, reason, _ = self._set_mode(main, sub)
+        ep.link.send(ep.link.mav.command_ack_encode(M.MAV_CMD_DO_SET_MODE, result, 0, 0,
+                                                    msg.get_srcSystem(), msg.get_srcComponent()))
+        announced = self._emit_sim_texts()
+        if reason and result != M.MAV_RESULT_ACCEPTED and reason not in announced:
+            self.queue_statustext(M.MAV_SEVERITY_WARNING, reason)
+
+    # == parameters ==============================================================================
+    def _on_param_request_list(self, ep: Endpoint, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        for r in self.params.all():
+            ep.link.send(param_value_message(ep.link.mav, r))
+
+    def _on_param_request_read(self, ep: Endpoint, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        r = self.params.read(_text(msg.param_id), int(msg.param_index))
+        if r is None:
+            self.tally.rejected["unknown_param"] += 1
+            return
+        ep.link.send(param_value_message(ep.link.mav, r))
+
+    def _on_param_set(self, ep: Endpoint, msg: Any) -> None:
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        res = self.params.set(_text(msg.param_id), float(msg.param_value))
+        if res.reply is not None:
+            for e in self.endpoints:   # every link learns the value in force
+                e.link.send(param_value_message(e.link.mav, res.reply))
+        if res.refused_reason:
+            self.tally.rejected["param_set_refused"] += 1
+            announced = self._emit_sim_texts()
+            if res.refused_reason not in announced:
+                self.queue_statustext(M.MAV_SEVERITY_WARNING, res.refused_reason)
+
+    # == small services ==========================================================================
+    def _on_ftp(self, ep: Endpoint, msg: Any) -> None:
+        """MAVLink FTP is not offered: NAK every request so clients fall back (MAVProxy's
+        parameter download then uses PARAM_REQUEST_LIST)."""
+        if msg.target_system not in (0, ep.link.system_id):
+            return
+        req = bytes(msg.payload)
+        seq = int.from_bytes(req[0:2], "little")
+        session, opcode = req[2], req[3]
+        if opcode in (FTP_OP_TERMINATE_SESSION, FTP_OP_RESET_SESSIONS):
+            reply_op, size, data = FTP_OP_ACK, 0, b""
+        else:
+            reply_op, size = FTP_OP_NAK, 1
+            data = bytes((FTP_ERR_FILE_NOT_FOUND if opcode == FTP_OP_OPEN_FILE_RO else FTP_ERR_UNKNOWN_COMMAND,))
+        head = ((seq + 1) & 0xFFFF).to_bytes(2, "little") + bytes((session, reply_op, size, opcode, 0, 0)) + bytes(4)
+        payload = list((head + data).ljust(251, b"\0"))
+        ep.link.send(ep.link.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), payload))
+
+    def _on_mission_request_list(self, ep: Endpoint, msg: Any) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            ep.link.send(ep.link.mav.mission_count_encode(msg.get_srcSystem(), msg.get_srcComponent(), 0,
+                                                          getattr(msg, "mission_type", 0)))
+
+    def _on_mission_upload(self, ep: Endpoint, msg: Any) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            ep.link.send(ep.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                        M.MAV_MISSION_UNSUPPORTED, getattr(msg, "mission_type", 0)))
+
+    def _on_mission_clear_all(self, ep: Endpoint, msg: Any) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            ep.link.send(ep.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                        M.MAV_MISSION_ACCEPTED, getattr(msg, "mission_type", 0)))
+
+    def _on_mission_request_item(self, ep: Endpoint, msg: Any) -> None:
+        if self._for_us(msg.target_system, msg.target_component):
+            ep.link.send(ep.link.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                                        M.MAV_MISSION_INVALID_SEQUENCE, getattr(msg, "mission_type", 0)))
+
+    def time_since_boot_ns(self) -> int:
+        """Our clock for TIMESYNC: simulated time in lockstep (reproducible), the monotonic wall
+        clock since start in real time (what the simulated clock follows)."""
+        if self.lockstep:
+            return self.t_us * 1000
+        return int((self.now() - self._boot_wall_s) * 1e9)
+
+    def _on_timesync(self, ep: Endpoint, msg: Any) -> None:
+        """Answer a TIMESYNC request (tc1 == 0) with tc1 = our time, ts1 echoed (as PX4)."""
+        if msg.tc1 != 0:
+            return   # a reply to a request we never send
+        ep.link.send(ep.link.mav.timesync_encode(self.time_since_boot_ns(), msg.ts1))
+
+    def _on_ping(self, ep: Endpoint, msg: Any) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:   # a request, not a reply
+            ep.link.send(ep.link.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_request_data_stream(self, ep: Endpoint, msg: Any) -> None:
+        """Legacy REQUEST_DATA_STREAM (MAVProxy): set the group's streams on this link to
+        ``req_message_rate`` Hz (0 Hz or start_stop 0: off), ArduPilot's grouping."""
+        if not self._for_us(msg.target_system, msg.target_component):
+            return
+        ids = st.DATA_STREAM_GROUPS.get(msg.req_stream_id)
+        if ids is None:
+            self.tally.ignored[f"REQUEST_DATA_STREAM {msg.req_stream_id}"] += 1
+            return
+        interval = st.interval_us_from_hz(msg.req_message_rate) if msg.start_stop else -1
+        for msg_id in ids:
+            ep.schedule.set_interval(msg_id, interval, self.t_us)
+
+    # == summary =================================================================================
+    def summary(self) -> dict[str, Any]:
+        links = [ep.link for ep in self.endpoints]
+        rejected = Counter(self.tally.rejected)
+        for link in links:
+            if link.rx_bad:
+                rejected["bad_frames"] += link.rx_bad
+            if link.rx_signature_rejected:
+                rejected["unsigned_or_bad_signature"] += link.rx_signature_rejected
+        if self.tally.handler_errors:
+            rejected["handler_errors"] += self.tally.handler_errors
+        ticks = self.tally.advances if self.lockstep else self.steps / LOCKSTEP_STEPS_PER_SETPOINT
+        wire_s = self.tally.wire_step_s + self.tally.flush_s
+        return {
+            "sim_time_s": self.t_us / 1e6,
+            "steps": self.steps,
+            "late_steps": self.pacer.late_steps if self.pacer else 0,
+            "slipped_steps": self.pacer.slipped_steps if self.pacer else 0,
+            "messages_in": sum(link.rx_messages for link in links),
+            "messages_out": sum(link.tx_messages for link in links),
+            "rejected": dict(rejected),
+            "wire_us_per_tick": (wire_s / ticks * 1e6) if ticks else 0.0,
+            "sim_us_per_step": (self.tally.sim_step_s / self.steps * 1e6) if self.steps else 0.0,
+        }
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, (bytes, bytearray)):
+        return value.decode("ascii", errors="replace").rstrip("\0")
+    return str(value).rstrip("\0")
