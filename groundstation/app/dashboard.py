@@ -51,6 +51,9 @@ HEARTBEAT_STALE_S = 1.5
 STATUS_STALE_S = 1.0
 """Wall-clock seconds without a new snapshot after which the dashboard says the loop is quiet."""
 
+MIN_SHOWN_RATE_HZ = 0.05
+"""Message types received at less than this (Hz) are not listed (they would all read 0.0)."""
+
 SHOWN_STATUSTEXTS = 5
 """How many of the most recent STATUSTEXT lines the dashboard shows."""
 
@@ -334,7 +337,11 @@ def _link_lines(link: LinkHealth, width: int) -> list[_Line]:
     if not link.msg_rates_hz:
         return [head, lost, [_label("rates (Hz)"), ("no messages yet", DIM)]]
     # By name, not by rate, so the list does not reshuffle as the rates fluctuate.
-    items = [f"{name} {hz:.0f}" if hz >= 9.95 else f"{name} {hz:.1f}" for name, hz in sorted(link.msg_rates_hz.items())]
+    # Types not heard from lately (rate shown as 0.0, e.g. a COMMAND_ACK long ago) are left out.
+    items = [f"{name} {hz:.0f}" if hz >= 9.95 else f"{name} {hz:.1f}"
+             for name, hz in sorted(link.msg_rates_hz.items()) if hz >= MIN_SHOWN_RATE_HZ]
+    if not items:
+        return [head, lost, [_label("rates (Hz)"), ("no messages lately", DIM)]]
     return [head, lost] + _wrap_items("rates (Hz)", items, width)
 
 

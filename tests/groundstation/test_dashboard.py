@@ -19,7 +19,8 @@ PHASE_TIMES = {"takeoff": (0.0, 5.0), "outbound": (5.0, 30.0), "hold": (30.0, 32
 
 def _status(**overrides) -> FlightStatus:
     link = LinkHealth(connected=True, heartbeat_age_s=0.4,
-                      msg_rates_hz={"LOCAL_POSITION_NED": 50.0, "HEARTBEAT": 1.0, "DEBUG_VECT": 100.0},
+                      msg_rates_hz={"LOCAL_POSITION_NED": 50.0, "HEARTBEAT": 1.0, "DEBUG_VECT": 100.0,
+                                    "COMMAND_ACK": 0.01},
                       packets_received=1000, packets_lost=7, armed=True, mode="OFFBOARD")
     fields = dict(
         mission="jet_roundtrip", return_mode="map", phase="return", t_s=34.0, mission_duration_s=50.0,
@@ -54,7 +55,7 @@ def test_frame_shows_every_named_field():
     assert "+0.311" in out and "+0.287" in out and "+0.333" in out  # fd est / fed forward / true
     assert "1.62 N" in out and "35 %" in out and "12.3°" in out
     assert "LOCAL_POSITION_NED 50" in out and "DEBUG_VECT 100" in out and "HEARTBEAT 1.0" in out
-    assert "DEBUG_VECT" in out and "HEARTBEAT" in out
+    assert "COMMAND_ACK" not in out  # not heard from lately
     assert "lost 7 of 1007 packets (0.70 %)" in out  # 7 / 1007 = 0.695 %
     assert "0.4 s ago" in out and "ARMED" in out and "OFFBOARD" in out
     assert "1234 samples" in out
