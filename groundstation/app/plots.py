@@ -32,6 +32,9 @@ FLIGHT_FILE = "flight.csv"
 DPI = 110
 """Pixels per inch of the PNGs."""
 
+FORCE_AXIS_MIN_PAD_N = 0.01
+"""Smallest margin (N) above and below the airborne forces on force.png's axes."""
+
 MAX_ARROWS = 40
 """Most force arrows per series on a top view (evenly spaced samples); more only hide each other."""
 
@@ -172,6 +175,8 @@ def plot_force(table: FlightTable, path: Path, notes: list[str], title: str = ""
         missing.append("no fd_true in flight.csv: true force not drawn")
     if not have_ff:
         missing.append("nothing fed forward in this flight: recorded force not drawn")
+    airborne = np.isin(table.phase, LEGS + ("hold",))
+    clipped = False
     for i, ax in enumerate(axes):
         _shade(ax, segments, label=(i == 0))
         ax.plot(t, est[:, i], color="C0", lw=1.0, label="estimate (live, eq. 7)")
@@ -182,6 +187,9 @@ def plot_force(table: FlightTable, path: Path, notes: list[str], title: str = ""
         ax.axhline(0.0, color="0.5", lw=0.6)
         ax.set_ylabel(f"f_d,{AXIS_NAMES[i]} (N)")
         ax.grid(True, lw=0.3)
+        clipped |= _limit_to_airborne(ax, [est[:, i], ff[:, i], true[:, i]], airborne)
+    if clipped:
+        missing.append("ground contact at takeoff and landing runs off the axes (scaled to the flight)")
     axes[0].legend(loc="upper right", fontsize=8)
     if missing:
         _note(axes[-1], "\n".join(missing))
@@ -191,10 +199,53 @@ def plot_force(table: FlightTable, path: Path, notes: list[str], title: str = ""
     return _save(fig, path)
 
 
+def _limit_to_airborne(ax, series: list[np.ndarray], airborne: np.ndarray) -> bool:
+    """Scale the y axis to the airborne rows (legs and hold), so the ground-contact forces of
+    takeoff and landing do not flatten the flight's; True when some values fall outside."""
+    if not airborne.any():
+        return False
+    inside = np.concatenate([a[airborne] for a in series])
+    everything = np.concatenate(series)
+    inside = inside[np.isfinite(inside)]
+    everything = everything[np.isfinite(everything)]
+    if not inside.size:
+        return False
+    lo, hi = float(min(inside.min(), 0.0)), float(max(inside.max(), 0.0))
+    pad = max(0.1 * (hi - lo), FORCE_AXIS_MIN_PAD_N)
+    lo, hi = lo - pad, hi + pad
+    if everything.min() >= lo and everything.max() <= hi:
+        return False
+    ax.set_ylim(lo, hi)
+    return True
+
+
 def _pick(n: int, most: int = MAX_ARROWS) -> np.ndarray:
     if n <= most:
         return np.arange(n)
     return np.unique(np.linspace(0, n - 1, most).round().astype(int))
+
+
+def _pick_along(pos: np.ndarray, force: np.ndarray, most: int = MAX_ARROWS) -> np.ndarray:
+    """Up to ``most`` sample indices, spaced evenly in a measure that is half distance along the
+    path and half horizontal force times distance (each normalised by its total): arrows follow
+    the route, and crowd where the force is strong, so a narrow jet gets more than the few
+    arrows an even spacing would give it. (Force magnitude, not its change: a noisy estimate
+    changes everywhere.)"""
+    n = len(pos)
+    if n <= most:
+        return np.arange(n)
+    ds = np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1)
+    fh = np.linalg.norm(force[:, :2], axis=1)
+    fds = 0.5 * (fh[1:] + fh[:-1]) * ds
+    measure = np.zeros(n)
+    if ds.sum() > 0:
+        measure[1:] += np.cumsum(ds) / ds.sum()
+    if fds.sum() > 0:
+        measure[1:] += np.cumsum(fds) / fds.sum()
+    if measure[-1] <= 0:
+        return _pick(n, most)
+    targets = np.linspace(0.0, measure[-1], most)
+    return np.unique(np.clip(np.searchsorted(measure, targets), 0, n - 1))
 
 
 def _arrow_scale(extent_m: float, max_force_n: float) -> float:
@@ -245,8 +296,8 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
     series = []
     missing = []
     if dmap is not None and len(dmap):
-        idx = _pick(len(dmap))
-        series.append(("recorded (map.npz)", dmap.pos_ned_m[idx], dmap.force_ned_n[idx], "C2"))
+        idx = _pick_along(dmap.pos_ned_m, dmap.force_ned_n)
+        series.append(("recorded (map.npz)", dmap.pos_ned_m[idx], dmap.force_ned_n[idx], "C2", 0.005))
     elif dmap is not None:
         missing.append("map.npz holds no samples: recorded force not drawn")
     else:
@@ -255,19 +306,19 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
     if true_rows.any():
         leg = "return" if (true_rows & (phases == "return")).any() else "outbound"
         rows = np.flatnonzero(true_rows & (phases == leg))
-        idx = rows[_pick(len(rows))]
-        series.append((f"true ({leg} leg, simulator)", pos[idx], true[idx], "k"))
+        idx = rows[_pick_along(pos[rows], true[rows])]
+        series.append((f"true ({leg} leg, simulator)", pos[idx], true[idx], "k", 0.0025))
     else:
         missing.append("no fd_true in flight.csv: true force not drawn")
     if series:
-        max_f = max(float(np.linalg.norm(f[:, :2], axis=1).max(initial=0.0)) for _, _, f, _ in series)
+        max_f = max(float(np.linalg.norm(f[:, :2], axis=1).max(initial=0.0)) for _, _, f, _, _ in series)
         scale = _arrow_scale(extent_m, max_f)
-        for label, p, f, colour in series:
+        for label, p, f, colour, width in series:
             # Arrows under 1 % of the largest would draw as dots along the path: leave them out.
             keep = np.linalg.norm(f[:, :2], axis=1) >= 0.01 * max_f
             p, f = p[keep], f[keep]
             q = ax.quiver(p[:, 1], p[:, 0], f[:, 1], f[:, 0], color=colour, angles="xy", scale_units="xy",
-                          scale=scale, width=0.004, label=label, zorder=3)
+                          scale=scale, width=width, label=label, zorder=3)
         key_n = _nice(max_f / 2) if max_f > 0 else 0.1
         ax.quiverkey(q, 0.86, 0.06, key_n, f"{key_n:g} N", labelpos="E", coordinates="axes",
                      fontproperties={"size": 8})
@@ -291,7 +342,7 @@ def plot_map(dmap: MapData, path: Path) -> Path:
     if len(dmap):
         fh = np.linalg.norm(f[:, :2], axis=1)
         ax_top.plot(p[:, 1], p[:, 0], color="0.6", lw=0.8, label="samples")
-        idx = _pick(len(dmap), 2 * MAX_ARROWS)
+        idx = _pick_along(p, f, 2 * MAX_ARROWS)
         extent_m = float(np.ptp(p[:, :2], axis=0).max())
         scale = _arrow_scale(extent_m, float(fh.max(initial=0.0)))
         q = ax_top.quiver(p[idx, 1], p[idx, 0], f[idx, 1], f[idx, 0], fh[idx], cmap="viridis", angles="xy",

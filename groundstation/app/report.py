@@ -136,7 +136,7 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
     except OSError as exc:  # e.g. a read-only run directory: the plots cannot be written
         return _error("gcs report", RunFileError(f"{exc.filename or run_dir}: {exc.strerror or exc}"))
     for note in notes:
-        console.print(f"note: {note}", style="yellow", highlight=False, markup=False)
+        console.print(f"note: {note}", style="yellow", highlight=False, markup=False, soft_wrap=True)
     console.print(f"plots rebuilt: {', '.join(p.name for p in written) or 'none'} in {run_dir / plots.PLOTS_DIR}",
                   highlight=False, markup=False, soft_wrap=True)
     return EXIT_OK
