@@ -144,10 +144,8 @@ def summary_lines(final: FlightStatus) -> list[str]:
         head = f"Flight ABORTED at t {final.t_s:.2f} s: {final.abort_reason or 'no reason given'}"
     else:
         head = f"Flight {final.phase} at t {final.t_s:.2f} s"
-    lines = [f"{head}; {leg_summary(final)}"]
-    if final.run_dir:
-        lines.append(f"Run directory: {final.run_dir}")
-    return lines
+    # The run directory is not repeated here: the command line names it first and last.
+    return [f"{head}; {leg_summary(final)}"]
 
 
 # --------------------------------------------------------------------------- the live frame

@@ -125,7 +125,6 @@ def test_live_dashboard_renders_in_its_own_thread_and_prints_the_summary():
     out = buf.getvalue()
     assert "1234 samples" in out
     assert "Flight done at t 50.00 s; outbound RMSE 0.021 m (max 0.052 m), return RMSE 0.035 m (max 0.089 m)" in out
-    assert "Run directory: runs/x" in out
 
 
 def test_plain_progress_prints_phase_changes_and_periodic_status():
