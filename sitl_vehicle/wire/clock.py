@@ -1,6 +1,7 @@
 """Pacing of the 500 Hz loop: real time (held to a monotonic wall clock) or lockstep.
 
-Real time: step k is due at ``start + k * period``. The loop waits (receiving input) until
+Real time: step k (k = 0, 1, ...) takes simulated time to (k + 1) * period and is due at
+``start + (k + 1) * period``, so simulated time never runs ahead of the wall clock. The loop waits (receiving input) until
 the next step is due, then runs it. When it is behind it runs steps back to back to catch
 up; a step that starts more than one period after its due time is *late* (counted). If the
 loop falls more than ``max_lag_s`` behind (the process was stopped, the machine is
@@ -47,7 +48,7 @@ class RealTimePacer:
 
     def due_s(self) -> float:
         """Wall time (``now`` scale) at which the next step is due."""
-        return self.start_s + (self.steps + self.slipped_steps) * self.period_s
+        return self.start_s + (self.steps + self.slipped_steps + 1) * self.period_s
 
     def wait_s(self, t_now: float | None = None) -> float:
         """Seconds until the next step is due (<= 0: run it now)."""

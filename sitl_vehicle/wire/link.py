@@ -181,6 +181,19 @@ class Link:
                     continue
                 return out
             self.rx_datagrams += 1
+            if self._parse_datagram(data, out):
+                self.peer = addr
+
+    def _parse_datagram(self, data: bytes, out: list) -> bool:
+        """Parse one datagram into ``out``; True if it held a valid message.
+
+        A frame that runs past the end of the datagram (truncated, or a stray start byte
+        whose length field claims more bytes than follow) is dropped and parsing resumes at
+        the next start byte after it, so garbage cannot hide a valid frame behind it.
+        """
+        mav = self.mav
+        good = False
+        while data:
             mav.buf = bytearray()
             mav.buf_index = 0
             mav.expected_length = mavlink.HEADER_LEN_V1 + 2
@@ -189,8 +202,7 @@ class Link:
                 msgs = mav.parse_buffer(data) or []
             except Exception:  # pymavlink raising despite robust parsing: count, never die
                 self.rx_bad += 1
-                continue
-            good = False
+                return good
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     if getattr(m, "reason", "") != "Invalid signature":
@@ -199,10 +211,17 @@ class Link:
                 good = True
                 self.rx_messages += 1
                 out.append(m)
-            if mav.buf_len() > 0:
-                self.rx_bad += 1  # truncated frame at the end of the datagram
-            if good:
-                self.peer = addr
+            left = mav.buf_len()
+            if left == 0:
+                return good
+            self.rx_bad += 1            # incomplete frame at the end of the datagram
+            start = len(data) - left
+            nxt = min((i for i in (data.find(b"\xfd", start + 1), data.find(b"\xfe", start + 1)) if i >= 0),
+                      default=-1)
+            if nxt < 0:
+                return good
+            data = data[nxt:]
+        return good
 
     # -- send ------------------------------------------------------------------------------
     def write(self, buf: bytes) -> None:
