@@ -129,6 +129,7 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
         return _error("gcs report", RunFileError(f"{run_dir}: no such run directory"))
     notes: list[str] = []
     try:
+        read_report(run_dir / REPORT_FILE)  # a broken report fails before a second of drawing
         written = plots.write_plots(run_dir, notes)
         print_summary(run_dir, console)
     except RunFileError as exc:

@@ -1,9 +1,14 @@
 """The end-of-flight summary, `gcs report RUN_DIR` and `gcs map show MAP.npz` on a synthetic run."""
 
 import io
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
+from matplotlib import image as mpimg
 from rich.console import Console
 
 from groundstation.app import report, runlog
@@ -115,3 +120,62 @@ def test_map_show_exits_2_naming_the_file(tmp_path, capsys, content, needle):
     assert report.map_show_command(path) == 2
     err = capsys.readouterr().err
     assert str(path) in err and needle in err
+
+
+# -- on a real flight: `gcs fly --sitl --lockstep` of the short jet mission, as a user runs it ------
+
+ROOT = Path(__file__).resolve().parents[2]
+GCS_TIMEOUT_S = 300
+
+
+def _gcs(*args, cwd=ROOT):
+    exe = Path(sys.executable).parent / "gcs"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.app.cli"]
+    return subprocess.run(cmd + [str(a) for a in args], cwd=cwd, capture_output=True, text=True,
+                          timeout=GCS_TIMEOUT_S)
+
+
+@pytest.fixture(scope="module")
+def flown_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("short_jet") / "run"
+    proc = _gcs("fly", ROOT / "missions" / "short_jet.yaml", "--sitl", "--lockstep", "--no-dashboard", "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    return out, proc
+
+
+@pytest.mark.sitl
+def test_flight_prints_plain_progress_and_the_summary(flown_run):
+    out, proc = flown_run
+    for phase in ("takeoff", "outbound", "hold", "return", "land"):
+        assert f"phase {phase} (planned" in proc.stdout
+    assert "Flight done at t" in proc.stdout
+    table = runlog.read_report(out / "report.json")
+    assert f"{table['legs']['return']['rmse_m']:.4f}" in proc.stdout  # the summary's table
+
+
+@pytest.mark.sitl
+def test_report_and_map_show_on_a_flight(flown_run, tmp_path):
+    out, _ = flown_run
+    run = tmp_path / "copy"
+    shutil.copytree(out, run)
+    for png in (run / "plots").glob("*.png"):
+        png.unlink()
+    proc = _gcs("report", run)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("error.png", "force.png", "topview.png"):
+        path = run / "plots" / name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert mpimg.imread(path).shape[0] > 200
+    proc = _gcs("map", "show", run / "map.npz")
+    assert proc.returncode == 0, proc.stderr
+    samples = len(np.load(run / "map.npz")["t_s"])
+    assert f"{samples} samples" in proc.stdout
+    assert (run / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+    (run / "report.json").write_text('{"mission": ')
+    proc = _gcs("report", run)
+    assert proc.returncode == 2 and f"{run / 'report.json'}: not valid JSON" in proc.stderr
+    data = (run / "map.npz").read_bytes()
+    (run / "map.npz").write_bytes(data[: len(data) // 2])  # a crash mid-write, without the atomic rename
+    proc = _gcs("map", "show", run / "map.npz")
+    assert proc.returncode == 2 and str(run / "map.npz") in proc.stderr
