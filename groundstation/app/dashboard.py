@@ -103,12 +103,6 @@ def _norm(v: Sequence[float] | None) -> float | None:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def _vec_cells(v: Sequence[float] | None, fmt: str = "+.3f") -> list[str]:
-    if v is None:
-        return [_DASH, _DASH, _DASH]
-    return [format(x, fmt) for x in v]
-
-
 def error_of(status: FlightStatus) -> float | None:
     """|p - p_ref| (m): the snapshot's ``error_m``, or computed from position and reference."""
     if status.error_m is not None:
