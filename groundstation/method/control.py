@@ -34,6 +34,8 @@ __all__ = [
     "DEFAULT_MAX_THRUST_FRACTION",
     "DEFAULT_MAX_THRUST_TOTAL_N",
     "DEFAULT_MASS_KG",
+    "DEFAULT_ACC_LEAD_S",
+    "DEFAULT_VERTICAL_ACC_LEAD_S",
     "InnerLoopModel",
     "DEFAULT_INNER_LOOP",
     "loop_margins",
@@ -117,6 +119,16 @@ class InnerLoopModel:
 #: The vehicle windback flies: motor 20 ms, rate loop 2 tau_motor, tilt loop 2.5 tau_rate
 #: (docs/autopilot.md "Time constants"), 10 ms for the hold of a 50 Hz setpoint.
 DEFAULT_INNER_LOOP = InnerLoopModel()
+
+
+#: Lead of the reference-acceleration feed-forward, s (RoundTripReference.sample's
+#: ``acc_lead_s``): the horizontal inner-loop lag, so the commanded acceleration is realised
+#: when the reference asks for it. Measured in the SITL (docs/control.md): the return leg's
+#: error at 1 m/s in still air drops from 25 mm to 7 mm.
+DEFAULT_ACC_LEAD_S = DEFAULT_INNER_LOOP.horizontal_lag_s
+
+#: Lead of the vertical feed-forward, s: the vertical (motor) lag.
+DEFAULT_VERTICAL_ACC_LEAD_S = DEFAULT_INNER_LOOP.vertical_lag_s
 
 
 def loop_margins(kp_s2: float, kd_s: float, inner, omega_min_rad_s: float = 0.05,

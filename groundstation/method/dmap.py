@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from groundstation.method.control import DEFAULT_INNER_LOOP
+
 __all__ = [
     "MapFileError",
     "MapQueryError",
@@ -73,10 +75,10 @@ DEFAULT_IDW_POWER = 2.0
 #: thrust-direction loop's time constant (0.1 s; control.DEFAULT_INNER_LOOP.horizontal_lag_s).
 #: Querying this far ahead along the reference cancels the force the vehicle will meet when the
 #: command has taken effect (docs/control.md "Look-ahead").
-DEFAULT_LOOKAHEAD_S = 0.11
+DEFAULT_LOOKAHEAD_S = DEFAULT_INNER_LOOP.horizontal_lag_s
 
 #: Look-ahead of the vertical force component, s: the hold plus the motor lag (20 ms).
-DEFAULT_VERTICAL_LOOKAHEAD_S = 0.03
+DEFAULT_VERTICAL_LOOKAHEAD_S = DEFAULT_INNER_LOOP.vertical_lag_s
 
 _EXACT_HIT_M = 1e-12
 _INITIAL_CAPACITY = 1024

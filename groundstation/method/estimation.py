@@ -22,6 +22,7 @@ __all__ = [
     "DEFAULT_TORQUE_CUTOFF_HZ",
     "DEFAULT_RESIDUAL_CUTOFF_HZ",
     "DEFAULT_MOTOR_TIME_CONSTANT_S",
+    "DEFAULT_BIAS_CUTOFF_HZ",
     "GRAVITY_M_S2",
     "lowpass_alpha",
     "LowPassFilter",
@@ -29,6 +30,7 @@ __all__ = [
     "thrust_from_normalized",
     "collective_thrust_from_actuators",
     "raw_disturbance_force",
+    "AccelBiasEstimator",
     "ForceEstimator",
     "ReturnForceEstimator",
     "TorqueFilter",
@@ -37,27 +39,38 @@ __all__ = [
 #: Control period of the ground station, s (50 Hz, the paper's command rate, section IV.A).
 DEFAULT_DT_S = 0.02
 
-#: Cut-off of the eq. (7) force low-pass, Hz. Time constant 1/(2 pi fc) = 80 ms: 2.5x the
-#: horizontal position loop's crossover (0.78 Hz), white noise down by 2.8x at 50 Hz sampling,
-#: and with the plain commanded thrust the thrust-lag loop keeps a damping of 0.9
-#: (docs/control.md, "Force estimate").
-DEFAULT_FORCE_CUTOFF_HZ = 2.0
+#: Cut-off of the eq. (7) force low-pass, Hz (time constant 40 ms). The largest cut-off for which
+#: the loop closed by a thrust that lags its command (motor tau_m = 20 ms) stays damped with
+#: zeta >= 0.7 even when the plain commanded thrust is used (zeta = sqrt(tau_f / tau_m) / 2);
+#: 6x the horizontal position loop's crossover (0.64 Hz); white accelerometer noise is passed
+#: with a factor sqrt(alpha / (2 - alpha)) = 0.50 at 50 Hz (docs/control.md "Force estimate").
+DEFAULT_FORCE_CUTOFF_HZ = 4.0
 
 #: Cut-off of the low-pass on the onboard disturbance-torque estimate (TAU_D), Hz. Equal to the
 #: force cut-off so that the force and torque stored in one map row have the same lag, i.e.
 #: describe the same place.
-DEFAULT_TORQUE_CUTOFF_HZ = 2.0
+DEFAULT_TORQUE_CUTOFF_HZ = 4.0
 
 #: Cut-off of the eq. (10) residual low-pass (live estimate minus recorded force), Hz. The
-#: residual should carry only what changes slowly (map bias, a flow that drifted, the drag of
-#: the faster return); 0.5 Hz (tau 0.32 s) converges within a 2.5 m return at 1 m/s, with a
-#: noise bandwidth 4x below the force filter's.
-DEFAULT_RESIDUAL_CUTOFF_HZ = 0.5
+#: residual should carry only what the record cannot know: a flow that drifted, and above all
+#: the faster vehicle's own drag (the record was taken at the outbound speed). It should have
+#: converged by the end of the return's speed-up, T_a = 2 v / a_max = 1 s for 1 m/s at 2 m/s^2:
+#: five time constants in 1 s give 0.8 Hz, still 8x below the rate at which a 1 m/s return
+#: crosses the 15 cm jet, so the live estimate's lagged view of the flow stays out.
+DEFAULT_RESIDUAL_CUTOFF_HZ = 0.8
 
 #: First-order motor time constant assumed when the vehicle does not report one, s
 #: (brief/REFERENCES: about 25 ms for a vehicle of this size; RotorS Crazyflie 12.5 ms up,
 #: 25 ms down).
 DEFAULT_MOTOR_TIME_CONSTANT_S = 0.025
+
+#: Cut-off of the accelerometer-bias estimate, Hz (time constant 1.6 s). The bias is the slow
+#: difference between the accelerometer and the derivative of the vehicle's velocity estimate
+#: (whose low frequencies come from motion capture, so it is unbiased). The disturbance and the
+#: thrust cancel out of that difference, so the cut-off only trades noise against following the
+#: bias's drift, which takes minutes (a Gauss-Markov bias with a 300 s correlation time in the
+#: SITL, similar on real IMUs): 0.1 Hz follows it with margin and converges during the take-off.
+DEFAULT_BIAS_CUTOFF_HZ = 0.1
 
 #: Gravity, m/s^2, along +z NED.
 GRAVITY_M_S2 = 9.81
@@ -224,6 +237,54 @@ def raw_disturbance_force(mass_kg: float, specific_force_frd_m_s2: Sequence[floa
     return mass_kg * (R @ a) + float(thrust_n) * R[:, 2]
 
 
+class AccelBiasEstimator:
+    """Accelerometer bias (FRD, m/s^2) from the velocity estimate.
+
+    The accelerometer reads ``a_meas = R^T (a - g e_z) + b``. The vehicle's velocity estimate
+    (LOCAL_POSITION_NED, fused with motion capture) gives ``a`` without that bias at low
+    frequencies, ``a_kin[k] = (v[k] - v[k-1]) / dt``. So::
+
+        b_hat = LPF_slow(a_meas + R^T (g e_z - a_kin))
+
+    The thrust and the disturbance cancel out of the difference: it holds on the ground, in
+    wind, with any thrust error. The slow low-pass averages the noise of the differentiated
+    velocity (its output noise is about ``alpha sigma_v / dt``, under 2 mm/s^2 for 3 mm/s of
+    velocity noise at 0.1 Hz) and the half-tick misalignment of the two accelerations.
+
+    Without it, a bias ``b`` enters eq. (7) as a force ``m R b`` (0.154 kg x 0.05 m/s^2 = 8 mN,
+    a 12 mm offset with the default position gain), fed back by the baseline and recorded in
+    the map, while the PD controller alone is unaffected.
+    """
+
+    def __init__(self, cutoff_hz: float = DEFAULT_BIAS_CUTOFF_HZ, dt_s: float = DEFAULT_DT_S,
+                 gravity_m_s2: float = GRAVITY_M_S2):
+        self._filter = LowPassFilter(cutoff_hz, dt_s, initial=np.zeros(3))
+        self.dt_s = float(dt_s)
+        self.gravity_m_s2 = float(gravity_m_s2)
+        self._vel_prev: np.ndarray | None = None
+
+    @property
+    def bias_frd_m_s2(self) -> np.ndarray:
+        """Current bias estimate, FRD, m/s^2 (zeros until the second velocity sample)."""
+        return self._filter.value
+
+    def reset(self) -> None:
+        self._filter.reset(np.zeros(3))
+        self._vel_prev = None
+
+    def update(self, specific_force_frd_m_s2: np.ndarray, R_ned_frd: np.ndarray,
+               vel_ned_m_s: Sequence[float]) -> np.ndarray:
+        """One tick (same instant for all three inputs) -> bias estimate, FRD, m/s^2."""
+        v = _vec3(vel_ned_m_s, "AccelBiasEstimator.update()", "vel_ned_m_s")
+        prev, self._vel_prev = self._vel_prev, v
+        if prev is None:
+            return self._filter.value
+        a_kin = (v - prev) / self.dt_s
+        g_minus_a = -a_kin
+        g_minus_a[2] += self.gravity_m_s2
+        return self._filter.update(specific_force_frd_m_s2 + R_ned_frd.T @ g_minus_a)
+
+
 class ForceEstimator:
     """The paper's eq. (7): ``f_d_hat = LPF(m R a_meas + T R e_z)``, NED, N.
 
@@ -235,6 +296,9 @@ class ForceEstimator:
         Low-pass cut-off, Hz (default :data:`DEFAULT_FORCE_CUTOFF_HZ`).
     dt_s : float
         Update period, s (one control tick).
+    bias_cutoff_hz : float or None
+        Cut-off of the accelerometer-bias estimate (:class:`AccelBiasEstimator`), used when
+        :meth:`update` gets the velocity; ``None`` turns it off (the paper's estimate).
 
     Notes
     -----
@@ -245,11 +309,13 @@ class ForceEstimator:
     """
 
     def __init__(self, mass_kg: float, cutoff_hz: float = DEFAULT_FORCE_CUTOFF_HZ,
-                 dt_s: float = DEFAULT_DT_S, initial_force_ned_n: Sequence[float] | None = (0.0, 0.0, 0.0)):
+                 dt_s: float = DEFAULT_DT_S, initial_force_ned_n: Sequence[float] | None = (0.0, 0.0, 0.0),
+                 bias_cutoff_hz: float | None = DEFAULT_BIAS_CUTOFF_HZ, gravity_m_s2: float = GRAVITY_M_S2):
         if not (mass_kg > 0.0 and math.isfinite(mass_kg)):
             raise EstimationError(f"ForceEstimator(): mass_kg must be > 0, got {mass_kg}")
         self.mass_kg = float(mass_kg)
         self._filter = LowPassFilter(cutoff_hz, dt_s, initial_force_ned_n)
+        self._bias = None if bias_cutoff_hz is None else AccelBiasEstimator(bias_cutoff_hz, dt_s, gravity_m_s2)
         self._raw = np.zeros(3)
 
     @property
@@ -267,19 +333,31 @@ class ForceEstimator:
         v = self._filter.value
         return np.zeros(3) if v is None else v
 
+    @property
+    def accel_bias_frd_m_s2(self) -> np.ndarray:
+        """Accelerometer-bias estimate subtracted, FRD, m/s^2 (zeros if off or not yet fed)."""
+        return np.zeros(3) if self._bias is None else self._bias.bias_frd_m_s2
+
     def reset(self, force_ned_n: Sequence[float] | None = (0.0, 0.0, 0.0)) -> None:
-        """Restart the filter from ``force_ned_n`` (``None``: from the next raw value)."""
+        """Restart the force filter from ``force_ned_n`` (``None``: from the next raw value).
+        The bias estimate is kept (it is valid on the ground and in the air alike)."""
         self._filter.reset(force_ned_n)
 
     def update(self, specific_force_frd_m_s2: Sequence[float], q_wxyz: Sequence[float],
-               thrust_n: float) -> np.ndarray:
+               thrust_n: float, vel_ned_m_s: Sequence[float] | None = None) -> np.ndarray:
         """One tick: accelerometer specific force (FRD, m/s^2, e.g. HIGHRES_IMU x/y/zacc),
-        attitude ``[w, x, y, z]`` at the same instant, collective thrust (N, >= 0) -> the
-        filtered disturbance force, NED, N."""
+        attitude ``[w, x, y, z]`` at the same instant, collective thrust (N, >= 0), and the
+        velocity estimate (NED, m/s, LOCAL_POSITION_NED; ``None``: no bias correction this
+        tick) -> the filtered disturbance force, NED, N."""
         a = _vec3(specific_force_frd_m_s2, "ForceEstimator.update()", "specific_force_frd_m_s2")
         if not math.isfinite(thrust_n):
             raise EstimationError(f"ForceEstimator.update(): thrust_n is not finite ({thrust_n})")
-        self._raw = raw_disturbance_force(self.mass_kg, a, q_wxyz, thrust_n)
+        R = quat_to_rotmat(q_wxyz)
+        if self._bias is not None and vel_ned_m_s is not None:
+            a = a - self._bias.update(a, R, vel_ned_m_s)
+        elif self._bias is not None:
+            a = a - self._bias.bias_frd_m_s2
+        self._raw = self.mass_kg * (R @ a) + float(thrust_n) * R[:, 2]
         return self._filter.update(self._raw)
 
 

@@ -51,8 +51,9 @@ DEFAULT_TRANSFER_SPEED_M_S = 0.5
 #: Descent speed of the landing, m/s (as the vehicle's own failsafe landing).
 DEFAULT_LAND_SPEED_M_S = 0.5
 
-#: Hover at A after the take-off before the outbound leg starts, s: about ten closed-loop
-#: time constants of the position loop (omega_n 2.5 rad/s), so the outbound starts settled.
+#: Hover at A after the take-off before the outbound leg starts, s: the 2 % settling time of
+#: the critically damped horizontal position loop, 5.8 / omega_n = 2.9 s for 2 rad/s, so the
+#: outbound starts settled.
 DEFAULT_SETTLE_S = 3.0
 
 _MIN_LENGTH_M = 1e-9
@@ -300,9 +301,23 @@ class RoundTripReference:
     def position(self, t_s: float) -> np.ndarray:
         return self.kinematics(t_s)[0]
 
-    def sample(self, t_s: float) -> ReferenceSample:
-        """The reference at ``t_s`` (s since the reference started)."""
+    def sample(self, t_s: float, acc_lead_s: float = 0.0,
+               vertical_acc_lead_s: float | None = None) -> ReferenceSample:
+        """The reference at ``t_s`` (s since the reference started).
+
+        ``acc_lead_s`` > 0 takes the acceleration (the controller's feed-forward) from
+        ``t_s + acc_lead_s`` instead: the vehicle realises a commanded acceleration only after
+        its inner-loop lag, so the feed-forward is sent that much early (to first order this
+        is ``a_ref + tau j_ref``, the inverse of a first-order lag ``tau``). The horizontal
+        components use ``acc_lead_s``, the vertical one ``vertical_acc_lead_s`` (``None``: the
+        same). Position and velocity are always those at ``t_s``.
+        """
         pos, vel, acc = self.kinematics(t_s)
+        if acc_lead_s or vertical_acc_lead_s:
+            lead_v = acc_lead_s if vertical_acc_lead_s is None else vertical_acc_lead_s
+            acc_h = self.kinematics(t_s + acc_lead_s)[2] if acc_lead_s else acc
+            acc_v = acc_h if lead_v == acc_lead_s else (self.kinematics(t_s + lead_v)[2] if lead_v else acc)
+            acc = np.array([acc_h[0], acc_h[1], acc_v[2]])
         return ReferenceSample(
             t_s=float(t_s), phase=self.phase_at(t_s),
             pos_ned_m=(float(pos[0]), float(pos[1]), float(pos[2])),

@@ -254,3 +254,56 @@ def test_torque_filter_holds_on_missing_samples():
     assert np.allclose(tf.update([0.001, 0.0, -0.002]), [0.001, 0.0, -0.002])
     y = tf.update([0.0, 0.0, 0.0])
     assert np.allclose(tf.update(None), y)
+
+
+# --- accelerometer bias -------------------------------------------------------------------
+
+def _manoeuvre(t):
+    """Analytic velocity and acceleration of a weaving flight, NED."""
+    v = np.array([0.3 * math.sin(0.8 * t), 0.5 * math.cos(0.5 * t), 0.1 * math.sin(1.3 * t)])
+    a = np.array([0.24 * math.cos(0.8 * t), -0.25 * math.sin(0.5 * t), 0.13 * math.cos(1.3 * t)])
+    return v, a
+
+
+def _consistent_imu(t, force_ned_n, bias_frd):
+    """Attitude, thrust and biased accelerometer of a vehicle flying _manoeuvre under a force:
+    the thrust vector must supply m a - f - m g e_z, which fixes the attitude (any yaw)."""
+    from groundstation.method.frames import quat_from_thrust_dir_yaw
+    v, a = _manoeuvre(t)
+    thrust_vec = M * a - force_ned_n - M * G * E_Z
+    thrust_n = float(np.linalg.norm(thrust_vec))
+    q = quat_from_thrust_dir_yaw(thrust_vec / thrust_n, 0.4)
+    return v, q, thrust_n, synthetic_specific_force(q, thrust_n, force_ned_n) + bias_frd
+
+
+def test_accelerometer_bias_is_estimated_from_the_velocity_and_removed():
+    force = np.array([0.2, -0.1, 0.05])
+    bias = np.array([0.06, -0.04, 0.08])  # m/s^2, FRD: 9 mN, 6 mN, 12 mN of fake force
+    with_bias = ForceEstimator(M, cutoff_hz=2.0, dt_s=0.02, bias_cutoff_hz=0.1)
+    paper = ForceEstimator(M, cutoff_hz=2.0, dt_s=0.02, bias_cutoff_hz=None)
+    for k in range(3000):  # 60 s, 37 bias time constants
+        v, q, thrust_n, a_meas = _consistent_imu(0.02 * k, force, bias)
+        out = with_bias.update(a_meas, q, thrust_n, v)
+        out_paper = paper.update(a_meas, q, thrust_n, v)
+    assert np.allclose(with_bias.accel_bias_frd_m_s2, bias, atol=0.003)
+    assert np.linalg.norm(out - force) < 0.02 * np.linalg.norm(force)
+    # the paper's estimate carries the bias as a force m R b
+    assert np.allclose(out_paper - force, M * (quat_to_rotmat(q) @ bias), atol=2e-3)
+
+
+def test_bias_estimate_ignores_the_disturbance_and_the_thrust_error():
+    # On the ground (normal force, zero thrust) and in flight with a wrong thrust alike the
+    # bias estimate is the accelerometer bias only: both cancel out of a_meas - R^T(a - g e_z).
+    bias = np.array([-0.05, 0.02, 0.03])
+    est = ForceEstimator(M, bias_cutoff_hz=0.1)
+    a_ground = np.array([0.0, 0.0, -G]) + bias
+    for _ in range(1500):
+        est.update(a_ground, [1, 0, 0, 0], 0.0, [0.0, 0.0, 0.0])
+    assert np.allclose(est.accel_bias_frd_m_s2, bias, atol=1e-4)
+    # the normal force remains visible as a force (it is one), without the bias
+    assert np.allclose(est.raw, [0.0, 0.0, -M * G], atol=1e-5)
+    est2 = ForceEstimator(M, bias_cutoff_hz=0.1)
+    for k in range(1500):
+        v, q, thrust_n, a_meas = _consistent_imu(0.02 * k, np.zeros(3), bias)
+        est2.update(a_meas, q, thrust_n * 1.1, v)  # 10 % thrust error
+    assert np.allclose(est2.accel_bias_frd_m_s2, bias, atol=0.003)

@@ -210,3 +210,20 @@ def test_zero_hold_still_has_ordered_phases():
 def test_invalid_parameters_are_named(kw, name):
     with pytest.raises(TrajectoryError, match=name):
         straight(**kw)
+
+
+def test_acceleration_feed_forward_lead():
+    ref = straight()
+    t0, _ = ref.phase_times["return"]
+    t = t0 + 0.3  # speeding up
+    plain = ref.sample(t)
+    led = ref.sample(t, acc_lead_s=0.11)
+    assert led.pos_ned_m == plain.pos_ned_m and led.vel_ned_m_s == plain.vel_ned_m_s
+    assert np.allclose(led.acc_ned_m_s2, ref.kinematics(t + 0.11)[2])
+    # vertical lead separately: during the climb
+    tc = 0.2
+    s = ref.sample(tc, acc_lead_s=0.11, vertical_acc_lead_s=0.03)
+    assert s.acc_ned_m_s2[2] == pytest.approx(ref.kinematics(tc + 0.03)[2][2])
+    assert s.acc_ned_m_s2[2] != pytest.approx(ref.kinematics(tc + 0.11)[2][2])
+    only_vertical = ref.sample(tc, vertical_acc_lead_s=0.03)
+    assert only_vertical.acc_ned_m_s2[2] == pytest.approx(ref.kinematics(tc + 0.03)[2][2])
