@@ -306,7 +306,7 @@ DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     mavlink.MAV_DATA_STREAM_POSITION: (32, 33),
     mavlink.MAV_DATA_STREAM_EXTRA1: (30, 31),
     mavlink.MAV_DATA_STREAM_EXTRA2: (74,),
-    mavlink.MAV_DATA_STREAM_EXTRA3: (250, 242),
+    mavlink.MAV_DATA_STREAM_EXTRA3: (250,),
 }
 DATA_STREAM_GROUPS[mavlink.MAV_DATA_STREAM_ALL] = tuple(
     i for ids in DATA_STREAM_GROUPS.values() for i in ids)
