@@ -93,6 +93,7 @@ LINK_STATUS_EVERY_TICKS = 10
 FORCE_DISARM_MAGIC = 21196.0
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm (PX4, ArduPilot)."""
 WARN_TRACKING_FRACTION = 0.75
+PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
 """A tracking error above this fraction of the limit is shown as a warning."""
 
 
@@ -293,7 +294,14 @@ class FlightRunner:
                 raise Abort(str(exc), land=True, link_lost=True) from None
             self._count_tick(sample)
             self._check_vehicle()
-            handlers[self.stage](sample)
+            stage = self.stage
+            handlers[stage](sample)
+            if stage in PRE_FLIGHT_STAGES:
+                # after the stage's command (if any): the vehicle handles the command before the
+                # setpoint, so its ACK arrives before the next tick's LOCAL_POSITION_NED and the
+                # next stage starts on a tick that does not depend on process scheduling
+                self._send_idle(sample.time_ms)
+                self._publish_pre(sample)
 
     def _count_tick(self, sample: TickSample) -> None:
         now_wall = time.perf_counter()
@@ -346,8 +354,6 @@ class FlightRunner:
             self.stage_start_ms = s.time_ms
             if s.q_wxyz is not None:
                 self.yaw_rad = yaw_from_quat(s.q_wxyz)
-        self._send_idle(s.time_ms)
-        self._publish_pre(s)
         elapsed_s = (s.time_ms - self.stage_start_ms) / 1000.0
         if s.true_fd_ned_n is not None:
             self._true_fd_seen = True
@@ -369,8 +375,6 @@ class FlightRunner:
         self.stage = "offboard"
 
     def _tick_offboard(self, s: TickSample) -> None:
-        self._send_idle(s.time_ms)
-        self._publish_pre(s)
         if not self.pending.done:
             return
         if not self.pending.accepted:
@@ -381,8 +385,6 @@ class FlightRunner:
         self.stage = "arm"
 
     def _tick_arm(self, s: TickSample) -> None:
-        self._send_idle(s.time_ms)
-        self._publish_pre(s)
         if not self.pending.done:
             return
         if not self.pending.accepted:
@@ -506,20 +508,10 @@ class FlightRunner:
         fd_est, _ = self._estimate(s)
         self.torque_filter.update(s.tau_d_frd_nm)
         ramp = max(0.0, 1.0 - (s.time_ms - self._ramp_start_ms) / 1000.0 / TOUCHDOWN_RAMP_S)
-        cy, sy = math.cos(self.yaw_rad / 2.0), math.sin(self.yaw_rad / 2.0)
-        self._send((cy, 0.0, 0.0, sy), self._touchdown_thrust_n * ramp, s.time_ms)
-        self.motor.advance(self.sender.applied_thrust_n)
-        self._log(s, t, ref, "land", fd_est, None, s.tau_d_frd_nm)
-        self._publish(s, t, ref, "land", math.dist(s.pos_ned_m, ref.pos_ned_m), fd_est, None,
-                      self.sender.applied_thrust_n)
         vehicle = self.session.vehicle
-        disarmed = vehicle.heartbeats > self.hb_mark and not vehicle.armed
-        if disarmed:
+        if vehicle.heartbeats > self.hb_mark and not vehicle.armed:
             self.stage = "done"  # the autopilot disarmed by itself after touchdown
-            return
-        if ramp > 0.0:
-            return
-        if self.telemetry.landed or elapsed > TOUCHDOWN_TIMEOUT_S + TOUCHDOWN_RAMP_S:
+        elif ramp == 0.0 and (self.telemetry.landed or elapsed > TOUCHDOWN_TIMEOUT_S + TOUCHDOWN_RAMP_S):
             force = not self.telemetry.landed and height < GROUND_CLEARANCE_M
             if not self.telemetry.landed and not force:
                 raise Abort(f"no landing detected {elapsed:.1f} s after the landing reference ended "
@@ -528,26 +520,31 @@ class FlightRunner:
             self._start_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0)
             self.stage = "disarm"
             self.stage_start_ms = s.time_ms
+        cy, sy = math.cos(self.yaw_rad / 2.0), math.sin(self.yaw_rad / 2.0)
+        self._send((cy, 0.0, 0.0, sy), self._touchdown_thrust_n * ramp, s.time_ms)
+        self.motor.advance(self.sender.applied_thrust_n)
+        self._log(s, t, ref, "land", fd_est, None, s.tau_d_frd_nm)
+        self._publish(s, t, ref, "land", math.dist(s.pos_ned_m, ref.pos_ned_m), fd_est, None,
+                      self.sender.applied_thrust_n)
 
     def _tick_disarm(self, s: TickSample) -> None:
         t = (s.time_ms - self.t0_ms) / 1000.0
-        self._send_idle(s.time_ms)
         fd_est, _ = self._estimate(s)
         ref = self._landing_ref(t)
-        self._log(s, t, ref, "land", fd_est, None, s.tau_d_frd_nm)
-        self._publish(s, t, ref, "land", math.dist(s.pos_ned_m, ref.pos_ned_m), fd_est, None, 0.0)
         if self.pending.done:
             if self.pending.accepted:
                 self.stage = "done"
-                return
-            height = self.start_ned_m[2] - s.pos_ned_m[2]
-            if not self._disarm_forced and height < GROUND_CLEARANCE_M:
+            else:
+                height = self.start_ned_m[2] - s.pos_ned_m[2]
+                if self._disarm_forced or height >= GROUND_CLEARANCE_M:
+                    raise Abort(f"disarm refused after landing: {result_name(self.pending.result)}", land=False)
                 self._disarm_forced = True
                 self._start_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC)
-                return
-            raise Abort(f"disarm refused after landing: {result_name(self.pending.result)}", land=False)
-        if (s.time_ms - self.stage_start_ms) / 1000.0 > DISARM_TIMEOUT_S:
+        elif (s.time_ms - self.stage_start_ms) / 1000.0 > DISARM_TIMEOUT_S:
             raise Abort("disarm not acknowledged after landing", land=False)
+        self._send_idle(s.time_ms)
+        self._log(s, t, ref, "land", fd_est, None, s.tau_d_frd_nm)
+        self._publish(s, t, ref, "land", math.dist(s.pos_ned_m, ref.pos_ned_m), fd_est, None, 0.0)
 
     # -- abort ---------------------------------------------------------------------------------
     def _abort(self, exc: Abort) -> None:
@@ -586,8 +583,6 @@ class FlightRunner:
                     height = self.start_ned_m[2] - s.pos_ned_m[2]
                     self._abort_deadline_s = t + max(0.0, height) / ABORT_DESCENT_M_S + ABORT_MARGIN_S
                     self._abort_wall_deadline = time.monotonic() + ABORT_WALL_TIMEOUT_S
-                ref = self._abort_reference(t)
-                self._control(s, t, ref, "land")
                 if vehicle.heartbeats > self.hb_mark and not vehicle.armed:
                     return
                 if disarm_pending is not None and disarm_pending.done:
@@ -599,6 +594,7 @@ class FlightRunner:
                 if t > self._abort_deadline_s or time.monotonic() > self._abort_wall_deadline:
                     self.warnings.append("abort landing: vehicle not disarmed within the time allowed")
                     return
+                self._control(s, t, self._abort_reference(t), "land")
         except KeyboardInterrupt:
             self.warnings.append("abort landing interrupted by the user")
         except Abort as again:

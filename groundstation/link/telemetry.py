@@ -251,7 +251,7 @@ class VehicleClock:
         self.telemetry = telemetry
         self.link_timeout_s = link_timeout_s
         self.kick = kick
-        self.kick_after_s = kick_after_s if kick_after_s is not None else max(0.05, link_timeout_s / 4.0)
+        self.kick_after_s = kick_after_s if kick_after_s is not None else max(0.05, link_timeout_s / 2.0)
         self.period_ms = period_ms
         self.tolerance_ms = tolerance_ms
         self.last_tick_ms: int | None = None

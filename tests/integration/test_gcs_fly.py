@@ -1,0 +1,153 @@
+"""`gcs fly --sitl --lockstep` end to end: two processes, MAVLink 2 over real UDP on 127.0.0.1.
+
+One flight per mission and variant, shared between the assertions (module-scoped fixtures);
+the SITL picks free ports, so runs never collide. In lockstep a 40 s round trip takes a few
+seconds of wall time.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+pytestmark = pytest.mark.sitl
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "missions"
+BIN = Path(sys.executable).parent
+FLIGHT_TIMEOUT_S = 300
+
+
+def gcs(*args: str) -> subprocess.CompletedProcess:
+    """Run the installed ``gcs`` command (as a user types it)."""
+    exe = BIN / "gcs"
+    cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.app.cli"]
+    return subprocess.run(cmd + list(args), cwd=ROOT, capture_output=True, text=True, timeout=FLIGHT_TIMEOUT_S)
+
+
+def fly(tmp: Path, mission: Path, *extra: str) -> tuple[subprocess.CompletedProcess, Path]:
+    out = tmp / "run"
+    proc = gcs("fly", str(mission), "--sitl", "--lockstep", "--no-dashboard", "--out", str(out), *extra)
+    return proc, out
+
+
+def rows(run_dir: Path) -> list[dict]:
+    with open(run_dir / "flight.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def leg_rmse_by_hand(rs: list[dict], leg: str) -> float:
+    e2 = [sum((float(r[f"pos_{a}_m"]) - float(r[f"ref_{a}_m"])) ** 2 for a in "ned") for r in rs if r["phase"] == leg]
+    return math.sqrt(sum(e2) / len(e2))
+
+
+def report(run_dir: Path) -> dict:
+    return json.loads((run_dir / "report.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def jet_map(tmp_path_factory):
+    return fly(tmp_path_factory.mktemp("jet_map"), MISSIONS / "jet_roundtrip.yaml")
+
+
+@pytest.fixture(scope="module")
+def jet_baseline(tmp_path_factory):
+    return fly(tmp_path_factory.mktemp("jet_baseline"), MISSIONS / "jet_roundtrip.yaml", "--return-mode", "baseline")
+
+
+@pytest.fixture(scope="module")
+def still(tmp_path_factory):
+    return fly(tmp_path_factory.mktemp("still"), MISSIONS / "still_roundtrip.yaml")
+
+
+def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
+    proc, out = jet_map
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("flight.csv", "map.npz", "telemetry.tlog", "report.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["error.png", "force.png", "topview.png"]
+    assert f"run directory: {out}" in proc.stdout
+    r = report(out)
+    assert r["aborted"] is False and r["mission"] == "jet_roundtrip" and r["return_mode"] == "map"
+    assert r["world"] == "jet" and r["seed"] == 1 and r["lockstep"] is True
+
+
+def test_report_return_rmse_equals_the_log(jet_map):
+    _, out = jet_map
+    rs = rows(out)
+    r = report(out)
+    for leg in ("outbound", "return"):
+        assert r["legs"][leg]["rmse_m"] == pytest.approx(leg_rmse_by_hand(rs, leg), rel=1e-9)
+        assert r["legs"][leg]["samples"] == sum(row["phase"] == leg for row in rs)
+    # 2.5 m at 1 m/s with 0.5 s speeding up and slowing down: about 3 s, 150 ticks
+    assert 140 <= r["legs"]["return"]["samples"] <= 200
+
+
+def test_tlog_is_readable_by_mavlogdump(jet_map):
+    _, out = jet_map
+    script = BIN / "mavlogdump.py"
+    if not script.exists():
+        pytest.skip("mavlogdump.py not installed beside this Python")
+    dump = subprocess.run([sys.executable, str(script), "--types", "HEARTBEAT,SET_ATTITUDE_TARGET",
+                           str(out / "telemetry.tlog")], capture_output=True, text=True, timeout=120)
+    assert dump.returncode == 0, dump.stderr
+    lines = dump.stdout.splitlines()
+    assert any("SET_ATTITUDE_TARGET" in line for line in lines)  # what we sent
+    assert any("HEARTBEAT" in line and "autopilot : 12" in line for line in lines)  # the vehicle's (PX4)
+
+
+def test_map_records_the_jet_pushing_north_where_it_is(jet_map):
+    _, out = jet_map
+    data = np.load(out / "map.npz")
+    pos, force = data["pos_ned_m"], data["force_ned_n"]
+    meta = json.loads(str(data["meta"]))
+    assert meta["complete"] is True and meta["world"] == "jet"
+    # along the route A (east -1.25) -> B (east +1.25), north 0, 1 m up
+    assert pos[:, 1].min() < -1.2 and pos[:, 1].max() > 1.2
+    assert np.abs(pos[:, 0]).max() < 0.1 and np.abs(pos[:, 2] + 1.0).max() < 0.1
+    # jet.yaml: 0.15 m nozzle on the east = 0 axis, blowing north (+x NED), the route 0.30 m downstream
+    in_jet = np.abs(pos[:, 1]) < 0.05
+    far = np.abs(pos[:, 1]) > 0.6
+    f_jet = force[in_jet].mean(axis=0)
+    assert in_jet.sum() >= 10
+    assert f_jet[0] > 0.05  # pushes north (downstream)
+    assert f_jet[0] > 3 * abs(f_jet[1])  # mostly along the jet
+    assert np.abs(force[far, 0]).mean() < 0.25 * f_jet[0]  # little force outside the jet
+
+
+def test_map_return_beats_baseline_on_the_jet(jet_map, jet_baseline):
+    (p_map, out_map), (p_base, out_base) = jet_map, jet_baseline
+    assert p_map.returncode == 0 and p_base.returncode == 0, p_base.stderr[-2000:]
+    r_map, r_base = report(out_map), report(out_base)
+    if r_map["link"]["setpoint_resends"] == 0 and r_base["link"]["setpoint_resends"] == 0:
+        # same seed, same commands on the same ticks: the outbound legs are identical (lockstep)
+        assert r_map["legs"]["outbound"]["rmse_m"] == r_base["legs"]["outbound"]["rmse_m"]
+    assert r_map["legs"]["return"]["rmse_m"] < r_base["legs"]["return"]["rmse_m"]
+
+
+def test_still_air_outbound_tracks_within_2_cm(still):
+    proc, out = still
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert report(out)["legs"]["outbound"]["rmse_m"] < 0.02
+
+
+def test_tiny_tracking_limit_aborts_exit_4_with_the_run_written(tmp_path):
+    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
+    m["name"] = "short_jet_tight"
+    m.setdefault("safety", {})["max_tracking_error_m"] = 0.001
+    path = tmp_path / "tight.yaml"
+    path.write_text(yaml.safe_dump(m))
+    proc, out = fly(tmp_path, path)
+    assert proc.returncode == 4, proc.stderr[-2000:]
+    r = report(out)
+    assert r["aborted"] is True and "tracking error" in r["abort_reason"]
+    assert "aborted: tracking error" in proc.stderr
+    assert (out / "flight.csv").exists() and (out / "telemetry.tlog").exists()
