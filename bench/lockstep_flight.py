@@ -75,9 +75,11 @@ def main() -> int:
         ratios.append(ratio)
         legs = result.report.get("legs", {})
         rmse = ", ".join(f"{k} RMSE {v['rmse_m'] * 100:.1f} cm" for k, v in legs.items())
+        loop_cpu = result.report.get("gcs_cpu_time_s") or 0.0
         print(f"run {i + 1}: simulated {sim:.2f} s, wall {wall:.2f} s, ratio {ratio:.1f}x real time "
               f"({result.ticks} ticks, {wall / max(1, result.ticks) * 1e3:.2f} ms per tick); total {total:.2f} s; "
-              f"CPU gcs {cpu_gcs:.2f} s, sitl {cpu_sitl:.2f} s; {'ABORTED: ' + result.abort_reason if result.aborted else rmse}")
+              f"CPU gcs {cpu_gcs:.2f} s ({loop_cpu / max(1, result.ticks) * 1e6:.0f} us per tick in the loop), "
+              f"sitl {cpu_sitl:.2f} s (incl. its start-up); {'ABORTED: ' + result.abort_reason if result.aborted else rmse}")
         if prof:
             pstats.Stats(prof).sort_stats("tottime").print_stats(25)
     if len(ratios) > 1:

@@ -87,7 +87,10 @@ ABORT_MARGIN_S = 10.0
 ABORT_WALL_TIMEOUT_S = 60.0
 """Wall seconds an abort landing may take at most, whatever the vehicle's clock does."""
 MAP_SAVE_PERIOD_S = 1.0
-"""map.npz is rewritten at least this often while recording (vehicle time and wall time)."""
+"""map.npz is rewritten at least this often (wall clock) while recording, so a crash of the ground
+station loses at most a second of it; in real time that is every vehicle second, in lockstep at
+15x every 15 vehicle seconds (each save compresses and fsyncs, ~10 ms). Also saved when the
+outbound ends and when the flight ends."""
 LINK_STATUS_EVERY_TICKS = 10
 """The link part of the status snapshot is rebuilt every this many ticks (5 Hz)."""
 FORCE_DISARM_MAGIC = 21196.0
@@ -249,9 +252,10 @@ class FlightRunner:
         self.last_tick_ms: int | None = None
         self.first_tick_wall_s: float | None = None
         self.last_tick_wall_s: float | None = None
+        self.first_tick_cpu_s = 0.0
+        self.last_tick_cpu_s = 0.0
         self.last_t_s = 0.0
         self._legs = {"outbound": _Leg(), "return": _Leg()}
-        self._map_saved_t_s = -math.inf
         self._map_saved_wall_s = -math.inf
         self._map_meta: dict = {}
         self._link_health = LinkHealth()
@@ -305,11 +309,14 @@ class FlightRunner:
 
     def _count_tick(self, sample: TickSample) -> None:
         now_wall = time.perf_counter()
+        now_cpu = time.process_time()
         if self.first_tick_ms is None:
             self.first_tick_ms = sample.time_ms
             self.first_tick_wall_s = now_wall
+            self.first_tick_cpu_s = now_cpu
         self.last_tick_ms = sample.time_ms
         self.last_tick_wall_s = now_wall
+        self.last_tick_cpu_s = now_cpu
         self._now_s = sample.time_ms / 1000.0
         self.ticks += 1
 
@@ -618,9 +625,8 @@ class FlightRunner:
 
     def _maybe_save_map(self, t: float) -> None:
         now = time.monotonic()
-        if t - self._map_saved_t_s >= MAP_SAVE_PERIOD_S or now - self._map_saved_wall_s >= MAP_SAVE_PERIOD_S:
+        if now - self._map_saved_wall_s >= MAP_SAVE_PERIOD_S:
             self._save_map()
-            self._map_saved_t_s = t
             self._map_saved_wall_s = now
 
     def _save_map(self) -> None:
@@ -693,6 +699,11 @@ class FlightRunner:
         if self.first_tick_ms is None:
             return 0.0
         return (self.last_tick_ms - self.first_tick_ms) / 1000.0
+
+    @property
+    def cpu_time_s(self) -> float:
+        """CPU seconds of this process (all threads) over the same ticks."""
+        return self.last_tick_cpu_s - self.first_tick_cpu_s
 
     @property
     def wall_time_s(self) -> float:
@@ -788,6 +799,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         connection = Connection(transport, tlog_path=run_dir / "telemetry.tlog", signing_key=signing_key)
         session = Session(connection)
         telemetry = Telemetry(session)
+        session.decode_only_handled()
         timeout_s = options.heartbeat_timeout_s or (SITL_HEARTBEAT_TIMEOUT_S if options.sitl else HEARTBEAT_TIMEOUT_S)
         say(f"waiting for a vehicle on {url} ...")
         try:
@@ -868,6 +880,7 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
         "ticks": runner.ticks if runner is not None else 0,
         "vehicle_time_s": runner.vehicle_time_s if runner is not None else 0.0,
         "wall_time_s": runner.wall_time_s if runner is not None else time.monotonic() - wall_start,
+        "gcs_cpu_time_s": runner.cpu_time_s if runner is not None else None,
         "link": {"packets_received": stats.packets_received if stats else 0,
                  "packets_lost": stats.packets_lost if stats else 0,
                  "bad_data": stats.bad_data if stats else 0,

@@ -289,6 +289,8 @@ class Connection:
         self.mav.robust_parsing = True
         self.stats = LinkStats()
         self._last_seq: dict[tuple[int, int], int] = {}
+        self.decode_ids: frozenset[int] | None = None  # None: decode every message
+        self.skipped_by_id: dict[int, int] = {}  # frames not decoded (decode_ids), by message id
         self._tlog = open(tlog_path, "wb") if tlog_path is not None else None
         self._closed = False
         if signing_key is not None:
@@ -307,7 +309,11 @@ class Connection:
 
     # -- receiving -----------------------------------------------------------------------------
     def receive(self) -> list:
-        """Every complete message available now (never blocks). Bad frames are counted, not returned."""
+        """Every complete message available now (never blocks). Bad frames are counted, not returned.
+
+        With ``decode_ids`` set, frames of other message ids are not decoded (no CRC check, no
+        message object): they are only counted (``skipped_by_id``, sequence loss) and logged.
+        """
         out = []
         transport, mav = self.transport, self.mav
         while True:
@@ -315,6 +321,10 @@ class Connection:
             if not data:
                 break
             self.stats.bytes_received += len(data)
+            if self.decode_ids is not None and mav.buf_len() == 0:
+                data = self._receive_frames(data, out)
+                if not data:
+                    continue
             msgs = mav.parse_buffer(data)
             if msgs:
                 for m in msgs:
@@ -327,19 +337,61 @@ class Connection:
             self._accept(m, out)
         return out
 
+    def _receive_frames(self, data: bytes, out: list) -> bytes:
+        """Walk the whole frames at the start of ``data`` (a datagram); decode only the wanted ones.
+
+        Returns what is left (a partial frame or bytes that are not a frame) for the parser.
+        """
+        wanted = self.decode_ids
+        mav = self.mav
+        i, n = 0, len(data)
+        while i < n:
+            magic = data[i]
+            if magic == 0xFD:
+                if i + 10 > n:
+                    break
+                flen = 12 + data[i + 1] + (13 if data[i + 2] & 0x01 else 0)
+                msg_id = data[i + 7] | (data[i + 8] << 8) | (data[i + 9] << 16)
+                seq, sysid, compid = data[i + 4], data[i + 5], data[i + 6]
+            elif magic == 0xFE:
+                if i + 6 > n:
+                    break
+                flen = 8 + data[i + 1]
+                msg_id, seq, sysid, compid = data[i + 5], data[i + 2], data[i + 3], data[i + 4]
+            else:
+                break
+            if i + flen > n:
+                break
+            frame = data[i:i + flen]
+            i += flen
+            if msg_id in wanted:
+                msgs = mav.parse_buffer(frame)
+                if msgs:
+                    for m in msgs:
+                        self._accept(m, out)
+                continue
+            self._count_seq(sysid, compid, seq)
+            self.skipped_by_id[msg_id] = self.skipped_by_id.get(msg_id, 0) + 1
+            if self._tlog is not None:
+                self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
+        return data[i:]
+
+    def _count_seq(self, sysid: int, compid: int, seq: int) -> None:
+        key = (sysid, compid)
+        last = self._last_seq.get(key)
+        if last is not None:
+            gap = (seq - last - 1) & 0xFF
+            if gap:
+                self.stats.packets_lost += gap
+        self._last_seq[key] = seq
+        self.stats.packets_received += 1
+
     def _accept(self, m, out: list) -> None:
         if m.get_type() == "BAD_DATA":
             self.stats.bad_data += 1
             return
         header = m._header
-        key = (header.srcSystem, header.srcComponent)
-        last = self._last_seq.get(key)
-        if last is not None:
-            gap = (header.seq - last - 1) & 0xFF
-            if gap:
-                self.stats.packets_lost += gap
-        self._last_seq[key] = header.seq
-        self.stats.packets_received += 1
+        self._count_seq(header.srcSystem, header.srcComponent, header.seq)
         if self._tlog is not None:
             self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
         out.append(m)

@@ -173,6 +173,27 @@ class Session:
         """Call ``handler(msg)`` for every message of ``msg_type`` from the vehicle."""
         self._handlers.setdefault(msg_type, []).append(handler)
 
+    def decode_only_handled(self, extra: tuple[str, ...] = ()) -> frozenset[int]:
+        """Decode only the message types someone handles (plus the session's own and ``extra``).
+
+        The others are still counted and logged but cost no decoding: a PX4 API link streams
+        ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD, ... that the flight never reads. Returns the ids.
+        """
+        names = set(self._handlers) | {"HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE"} | set(extra)
+        ids = frozenset(getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in names
+                        if hasattr(mavlink2, f"MAVLINK_MSG_ID_{n}"))
+        self.connection.decode_ids = ids
+        return ids
+
+    def counts_by_type(self) -> dict[str, int]:
+        """Messages received per type, decoded or not."""
+        counts = dict(self.msg_counts)
+        for msg_id, n in self.connection.skipped_by_id.items():
+            cls = mavlink2.mavlink_map.get(msg_id)
+            name = cls.msgname if cls is not None else f"MSG{msg_id}"
+            counts[name] = counts.get(name, 0) + n
+        return counts
+
     def poll(self, timeout_s: float = 0.0) -> int:
         """Process everything that has arrived; if nothing had, wait up to ``timeout_s`` for data.
 

@@ -221,14 +221,14 @@ class MessageRates:
         """Recompute once a window of vehicle time has passed; returns the current figures."""
         if self._last_t_s is None:
             self._last_t_s = vehicle_t_s
-            self._last_counts = dict(self.session.msg_counts)
+            self._last_counts = self.session.counts_by_type()
             return self.rates_hz
         dt = vehicle_t_s - self._last_t_s
         if dt >= self.window_s:
-            counts = self.session.msg_counts
+            counts = self.session.counts_by_type()
             last = self._last_counts
             self.rates_hz = {k: (v - last.get(k, 0)) / dt for k, v in counts.items()}
-            self._last_counts = dict(counts)
+            self._last_counts = counts
             self._last_t_s = vehicle_t_s
         return self.rates_hz
 

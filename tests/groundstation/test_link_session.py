@@ -406,3 +406,28 @@ def test_setpoint_thrust_is_clipped_and_nan_refused():
         sender.send((1, 0, 0, math.nan), 1.0)
     with pytest.raises(SetpointError):
         sender.send((1, 0, 0, 0), math.inf)
+
+
+def test_undecoded_types_are_counted_logged_and_not_delivered(tmp_path):
+    path = tmp_path / "t.tlog"
+    gcs, vehicle = pair(tlog_path=path)
+    session = Session(gcs, clock=FakeClock())
+    got = []
+    session.on("ATTITUDE_QUATERNION", got.append)
+    ids = session.decode_only_handled()
+    assert mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION in ids and mavlink2.MAVLINK_MSG_ID_ATTITUDE not in ids
+    vehicle.send(vehicle.mav.attitude_encode(0, 0, 0, 0, 0, 0, 0))  # not handled: skipped
+    vehicle.send(vehicle.mav.attitude_quaternion_encode(0, 1, 0, 0, 0, 0, 0, 0))
+    vehicle.transport.drop_next_writes = 1
+    vehicle.send(vehicle.mav.attitude_encode(0, 0, 0, 0, 0, 0, 0))  # lost on the way
+    vehicle.send(vehicle.mav.attitude_encode(0, 0, 0, 0, 0, 0, 0))
+    session.poll()
+    assert len(got) == 1
+    assert gcs.stats.packets_received == 3 and gcs.stats.packets_lost == 1  # skipped frames still count
+    assert session.counts_by_type()["ATTITUDE"] == 2
+    gcs.close()
+    log = mavutil.mavlink_connection(str(path))
+    logged = []
+    while (m := log.recv_match()) is not None:
+        logged.append(m.get_type())
+    assert logged.count("ATTITUDE") == 2 and logged.count("ATTITUDE_QUATERNION") == 1
