@@ -156,7 +156,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sitl stopped: simulated {s['sim_time_s']:.3f} s, {s['steps']} steps, "
               f"late steps {s['late_steps']} (slipped {s['slipped_steps']}), messages in {s['messages_in']} "
               f"out {s['messages_out']}, rejected inputs: {rejected}; wire {s['wire_us_per_tick']:.0f} us "
-              f"per 20 ms tick, simulator {s['sim_us_per_step']:.0f} us per step", flush=True)
+              f"per 20 ms tick (build {s['build_us_per_tick']:.0f}, send {s['send_us_per_tick']:.0f}), "
+              f"simulator {s['sim_us_per_step']:.0f} us per step", flush=True)
         for ep in server.endpoints:
             ep.link.close()
     return 0

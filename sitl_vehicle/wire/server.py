@@ -613,6 +613,8 @@ class VehicleServer:
             "messages_out": sum(link.tx_messages for link in links),
             "rejected": dict(rejected),
             "wire_us_per_tick": (wire_s / ticks * 1e6) if ticks else 0.0,
+            "build_us_per_tick": (self.tally.wire_step_s / ticks * 1e6) if ticks else 0.0,
+            "send_us_per_tick": (self.tally.flush_s / ticks * 1e6) if ticks else 0.0,
             "sim_us_per_step": (self.tally.sim_step_s / self.steps * 1e6) if self.steps else 0.0,
         }
 
