@@ -1,0 +1,679 @@
+"""``gcs experiment``: the paper's comparison of return modes, flown as repeated whole round trips.
+
+For every variant (return mode) and every repeat ``i`` (seed ``first_seed + i``), one whole
+flight: take-off, its own outbound leg flown with ``baseline`` and recorded, hold, the return in
+that variant, landing. Every variant sees seed ``s`` in repeat ``s``, so all of them meet the
+same turbulence and the same sensor noise. Each flight also gets its still-air twin: the same
+mission, seed and variant in the ``still`` world. The wind-induced error of a leg is
+
+    wind RMSE = sqrt( mean_k |e_k - e_k^still|^2 ),   e_k = p_k - p_ref,k  (3-D, NED, m)
+
+over the leg's ticks k (DESIGN "What a flight writes"): the part of the error that the wind
+causes, without the vehicle's own lag and drag at speed and the sensor noise, which the twin
+shares. Lockstep makes the ticks of the two flights line up exactly; :func:`wind_rmse_m` checks
+that they do (same tick times, same phases) and raises :class:`TickMismatchError` otherwise.
+
+The paper's first comparison (section IV.C.1: the estimate in feedback lowers the error at the
+slow speed) is flown as an extra set, ``slow_comparison``: the same mission with the return leg
+at the outbound's speed (0.1 m/s on the shipped missions), returned in ``pd`` and in ``baseline``,
+with their twins. The return then is a slow leg through the jet flown without and with the live
+estimate, as the paper's Fig. 7, while every outbound stays ``baseline`` as DESIGN requires.
+
+Output, under ``--out DIR`` (default ``runs/<UTC time>-<mission>-experiment/``)::
+
+    DIR/experiment.json                       figures (DESIGN's fields plus extras)
+    DIR/plots/return_rmse.png                 return RMSE per variant, mean +- std
+    DIR/plots/error_vs_time.png               |p - p_ref| of one repeat of every variant
+    DIR/<world>/<variant>/seed<s>/            one run directory per flight (gcs fly's files)
+    DIR/still/<variant>/seed<s>/              its still-air twin
+    DIR/slow/<world>/<variant>/seed<s>/       the slow-return comparison (and slow/still/...)
+    DIR/slow/<mission>_slow.yaml              the mission those flights flew
+
+Flights run one after the other (a SITL and a ground station per flight take the machine's two
+cores), each SITL on its own free ports (``flight.fly`` chooses them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import shlex
+import sys
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+from groundstation.app import runlog
+from groundstation.app.mission import RETURN_MODES, Mission, MissionError, load_mission
+
+STILL_WORLD = "still"
+"""The world of the still-air twins."""
+DEFAULT_VARIANTS = RETURN_MODES
+"""Return modes flown by default, in this order (DESIGN's table)."""
+DEFAULT_REPEATS = 5
+DEFAULT_FIRST_SEED = 1
+"""Repeat i (0-based) flies seed DEFAULT_FIRST_SEED + i, so the issue's 'repeat i uses seed i'."""
+SLOW_VARIANTS = ("pd", "baseline")
+"""The paper's first comparison: the PD controller against PD + the live estimate."""
+TICK_S = 0.02
+"""Control period of a flight, s (flight.TICK_S)."""
+TIME_MATCH_S = 1e-6
+"""Two ticks line up when their times differ by less than this, s (times are multiples of 1 ms)."""
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+EXIT_NO_LINK = 3
+EXIT_ABORTED = 4
+EXIT_INTERNAL = 1
+
+
+class ExperimentError(Exception):
+    """An experiment cannot go on; the message names the flight(s) and the problem."""
+
+
+class TickMismatchError(ExperimentError):
+    """A flight and its still-air twin do not have the same ticks on a leg (no lockstep?)."""
+
+
+# -- statistics --------------------------------------------------------------------------------
+def summary_stats(values: Sequence[float]) -> dict:
+    """``{"mean", "std", "values"}`` of the given figures.
+
+    ``std`` is the sample standard deviation (ddof = 1), 0.0 for a single value; an empty list
+    gives ``None`` for both (JSON has no NaN).
+    """
+    v = [float(x) for x in values]
+    if not v:
+        return {"mean": None, "std": None, "values": []}
+    a = np.asarray(v, dtype=float)
+    std = float(a.std(ddof=1)) if len(v) > 1 else 0.0
+    return {"mean": float(a.mean()), "std": std, "values": v}
+
+
+def reduction_pct(variant_mean: float | None, baseline_mean: float | None) -> float | None:
+    """``100 (1 - variant / baseline)``: how much lower the variant's mean is, percent
+    (``None`` when either is missing or the baseline is zero)."""
+    if variant_mean is None or baseline_mean is None or not baseline_mean:
+        return None
+    return 100.0 * (1.0 - float(variant_mean) / float(baseline_mean))
+
+
+# -- the wind-induced error --------------------------------------------------------------------
+def _leg_rows(table: runlog.FlightTable, leg: str) -> np.ndarray:
+    return np.nonzero(table.phase == leg)[0]
+
+
+def wind_rmse_m(wind: runlog.FlightTable, still: runlog.FlightTable, leg: str,
+                names: tuple[str, str] = ("flight", "still-air twin")) -> float:
+    """RMSE over ``leg`` of ``|e_k - e_k^still|`` (m), e = p - p_ref (3-D).
+
+    The two flights must have the same ticks on the leg: the same number, at the same times
+    (within :data:`TIME_MATCH_S`). Raises :class:`TickMismatchError` naming both (``names``)
+    otherwise, and :class:`ExperimentError` for a leg that neither flew.
+    """
+    iw, i0 = _leg_rows(wind, leg), _leg_rows(still, leg)
+    if len(iw) != len(i0):
+        raise TickMismatchError(f"{leg} leg: {names[0]} has {len(iw)} ticks, {names[1]} has {len(i0)}: the ticks "
+                                "do not line up (fly with --lockstep)")
+    if len(iw) == 0:
+        raise ExperimentError(f"{leg} leg: neither {names[0]} nor {names[1]} flew it")
+    tw, t0 = wind.columns["t_s"][iw], still.columns["t_s"][i0]
+    bad = np.nonzero(np.abs(tw - t0) > TIME_MATCH_S)[0]
+    if len(bad):
+        j = int(bad[0])
+        raise TickMismatchError(f"{leg} leg: tick {j} is at t = {tw[j]:.3f} s in {names[0]} but {t0[j]:.3f} s in "
+                                f"{names[1]}: the ticks do not line up (fly with --lockstep)")
+    ew = wind.vec("pos", "m")[iw] - wind.vec("ref", "m")[iw]
+    e0 = still.vec("pos", "m")[i0] - still.vec("ref", "m")[i0]
+    d = np.linalg.norm(ew - e0, axis=1)
+    return float(np.sqrt(np.mean(d * d)))
+
+
+def leg_rmse_m(table: runlog.FlightTable, leg: str) -> float | None:
+    """RMSE of |p - p_ref| over ``leg`` (m), ``None`` if the flight has no such tick."""
+    i = _leg_rows(table, leg)
+    if len(i) == 0:
+        return None
+    return runlog.rmse(table.error_m()[i])
+
+
+# -- the plan ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class FlightPlan:
+    """One flight of an experiment."""
+
+    group: str  # "main" (the comparison) or "slow" (the paper's first comparison)
+    variant: str  # return mode
+    seed: int
+    world: str
+    twin: bool  # the still-air twin of the flight before it
+    run_dir: Path
+    mission: Mission
+    mission_file: str  # the file the flight's command names
+
+    def command(self, lockstep: bool) -> str:
+        """The ``gcs fly`` command that flies this flight alone."""
+        args = ["gcs", "fly", self.mission_file, "--sitl"] + (["--lockstep"] if lockstep else []) + [
+            "--world", self.world, "--seed", str(self.seed), "--return-mode", self.variant,
+            "--out", str(self.run_dir), "--no-dashboard"]
+        return " ".join(shlex.quote(a) for a in args)
+
+
+@dataclass(frozen=True)
+class ExperimentOptions:
+    """How to run an experiment (the command line's options)."""
+
+    sitl: bool = True
+    lockstep: bool = True
+    variants: tuple[str, ...] = DEFAULT_VARIANTS
+    repeats: int = DEFAULT_REPEATS
+    first_seed: int = DEFAULT_FIRST_SEED
+    out_dir: str | os.PathLike | None = None
+    runs_root: str | os.PathLike = "runs"
+    world: str | None = None  # override the mission's sitl.world
+    slow_comparison: bool = True  # the paper's first comparison (pd and baseline on a slow return)
+    flight_plots: bool = False  # each flight's own plots/ (about a second each)
+    plots: bool = True
+    console: Any = None
+    quiet: bool = False
+    fly: Callable | None = None  # flight.fly by default; tests may pass another with the same signature
+    sitl_command: tuple[str, ...] | None = None
+
+
+def slow_mission(mission: Mission) -> Mission:
+    """The mission with its return flown at the outbound's speed (the paper's first comparison)."""
+    return replace(mission, name=f"{mission.name}_slow",
+                   return_leg=replace(mission.return_leg, speed_m_s=mission.outbound.speed_m_s))
+
+
+def write_slow_mission_file(mission: Mission, path: Path) -> str:
+    """Write the slow mission as YAML beside its flights (so their commands can be rerun): the
+    original file with ``name`` and ``return.speed_m_s`` changed. Returns the path written."""
+    try:
+        data = yaml.safe_load(Path(mission.path).read_text())
+    except (OSError, yaml.YAMLError):
+        data = None
+    if not isinstance(data, dict):
+        return mission.path
+    slow = slow_mission(mission)
+    data["name"] = slow.name
+    ret = dict(data.get("return") or {})
+    ret["speed_m_s"] = slow.return_leg.speed_m_s
+    data["return"] = ret
+    if data.get("signing_key_file"):
+        data["signing_key_file"] = mission.signing_key_file  # absolute: the copy lives elsewhere
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = (f"# {mission.name} with the return at the outbound's speed ({slow.return_leg.speed_m_s:g} m/s): the "
+              f"paper's first comparison (pd against baseline on a slow leg), written by gcs experiment\n")
+    path.write_text(header + yaml.safe_dump(data, sort_keys=False))
+    return str(path)
+
+
+def plan_flights(mission: Mission, options: ExperimentOptions, out_dir: Path) -> list[FlightPlan]:
+    """Every flight of the experiment, in flying order: per seed, per variant, the flight and
+    then its twin (so an interrupted experiment leaves complete pairs), then the slow set."""
+    world = options.world or mission.sitl.world
+    seeds = [options.first_seed + i for i in range(options.repeats)]
+    plans: list[FlightPlan] = []
+
+    twin_dir = STILL_WORLD if world != STILL_WORLD else f"{STILL_WORLD}_twin"
+
+    def add(group: str, m: Mission, mission_file: str, base: Path, variants: Sequence[str]) -> None:
+        for seed in seeds:
+            for variant in variants:
+                mv = m.with_return_mode(variant).with_sitl(world, seed)
+                plans.append(FlightPlan(group, variant, seed, world, False, base / world / variant / f"seed{seed}",
+                                        mv, mission_file))
+                plans.append(FlightPlan(group, variant, seed, STILL_WORLD, True,
+                                        base / twin_dir / variant / f"seed{seed}", mv.with_sitl(STILL_WORLD, seed),
+                                        mission_file))
+
+    add("main", mission, mission.path, out_dir, options.variants)
+    if options.slow_comparison:
+        slow = slow_mission(mission)
+        add("slow", slow, str(out_dir / "slow" / f"{slow.name}.yaml"), out_dir / "slow", SLOW_VARIANTS)
+    return plans
+
+
+# -- results -----------------------------------------------------------------------------------
+@dataclass
+class FlightOutcome:
+    plan: FlightPlan
+    aborted: bool
+    abort_reason: str | None
+    legs_rmse_m: dict  # leg -> RMSE (m) from flight.csv
+    vehicle_time_s: float
+    wall_time_s: float
+    table: runlog.FlightTable | None = field(default=None, repr=False)
+
+
+@dataclass
+class ExperimentResult:
+    out_dir: Path
+    data: dict  # experiment.json
+    outcomes: list[FlightOutcome]
+    plots: list[Path]
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_ABORTED if self.data.get("aborted_flights") else EXIT_OK
+
+
+def _pair_figures(outcomes: Sequence[FlightOutcome], group: str, variants: Sequence[str],
+                  seeds: Sequence[int]) -> tuple[dict, list[dict]]:
+    """Per variant: the four figures over the seeds whose flight and twin both completed."""
+    by_key = {(o.plan.variant, o.plan.seed, o.plan.twin): o for o in outcomes if o.plan.group == group}
+    variants_out: dict = {}
+    per_flight: list[dict] = []
+    for variant in variants:
+        figs: dict[str, list[float]] = {"return_rmse_m": [], "outbound_rmse_m": [], "return_wind_rmse_m": [],
+                                        "outbound_wind_rmse_m": []}
+        used_seeds = []
+        for seed in seeds:
+            fl, tw = by_key.get((variant, seed, False)), by_key.get((variant, seed, True))
+            if fl is None or tw is None or fl.aborted or tw.aborted or fl.table is None or tw.table is None:
+                continue
+            names = (str(fl.plan.run_dir), str(tw.plan.run_dir))
+            row = {"variant": variant, "seed": seed,
+                   "return_rmse_m": fl.legs_rmse_m.get("return"), "outbound_rmse_m": fl.legs_rmse_m.get("outbound"),
+                   "return_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "return", names),
+                   "outbound_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "outbound", names),
+                   "still_return_rmse_m": tw.legs_rmse_m.get("return"),
+                   "still_outbound_rmse_m": tw.legs_rmse_m.get("outbound")}
+            for k in figs:
+                figs[k].append(row[k])
+            used_seeds.append(seed)
+            per_flight.append(row)
+        variants_out[variant] = {k: summary_stats(v) for k, v in figs.items()}
+        variants_out[variant]["seeds"] = used_seeds
+    return variants_out, per_flight
+
+
+def _mean(variants: dict, variant: str, figure: str) -> float | None:
+    v = variants.get(variant)
+    return None if v is None else v[figure]["mean"]
+
+
+def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes: Sequence[FlightOutcome],
+                          out_dir: Path, wall_time_s: float, argv: Sequence[str] | None = None) -> dict:
+    """experiment.json (DESIGN's fields first, then the extras)."""
+    world = options.world or mission.sitl.world
+    seeds = [options.first_seed + i for i in range(options.repeats)]
+    variants, per_flight = _pair_figures(outcomes, "main", options.variants, seeds)
+
+    def red(variant: str, figure: str) -> float | None:
+        return reduction_pct(_mean(variants, variant, figure), _mean(variants, "baseline", figure))
+
+    data: dict = {
+        "mission": mission.name,
+        "world": world,
+        "repeats": options.repeats,
+        "variants": variants,
+        "reduction_pct": {"map_vs_baseline": red("map", "return_rmse_m"),
+                          "oracle_vs_baseline": red("oracle", "return_rmse_m"),
+                          "wind_map_vs_baseline": red("map", "return_wind_rmse_m")},
+    }
+    # -- extras
+    data["reduction_pct_all"] = {
+        f"{v}_vs_baseline": {"return_rmse_m": red(v, "return_rmse_m"), "return_wind_rmse_m": red(v, "return_wind_rmse_m")}
+        for v in options.variants if v != "baseline"}
+    map_wind = _mean(variants, "map", "return_wind_rmse_m")
+    out_wind = _mean(variants, "map", "outbound_wind_rmse_m")
+    data["checks"] = {
+        "map_return_wind_rmse_m": map_wind,
+        "outbound_wind_rmse_m": out_wind,
+        "map_return_wind_le_outbound_wind": None if map_wind is None or out_wind is None else bool(map_wind <= out_wind),
+    }
+    if options.slow_comparison:
+        slow = slow_mission(mission)
+        sv, sflights = _pair_figures(outcomes, "slow", SLOW_VARIANTS, seeds)
+        pd_ret, bl_ret = _mean(sv, "pd", "return_rmse_m"), _mean(sv, "baseline", "return_rmse_m")
+        pd_out, bl_out = _mean(sv, "pd", "return_wind_rmse_m"), _mean(sv, "baseline", "return_wind_rmse_m")
+        data["slow_comparison"] = {
+            "what": "the paper's first comparison (section IV.C.1): pd against baseline on a slow leg through the "
+                    "flow; the mission's return is flown at the outbound's speed, in pd and in baseline (every "
+                    "outbound stays baseline)",
+            "mission": slow.name,
+            "mission_file": str(out_dir / "slow" / f"{slow.name}.yaml"),
+            "speed_m_s": slow.return_leg.speed_m_s,
+            "variants": sv,
+            "reduction_pct": {"baseline_vs_pd": reduction_pct(bl_ret, pd_ret),
+                              "wind_baseline_vs_pd": reduction_pct(bl_out, pd_out)},
+            "flights": sflights,
+        }
+    data["seeds"] = seeds
+    data["speeds_m_s"] = {"outbound": mission.outbound.speed_m_s, "return": mission.return_leg.speed_m_s}
+    data["lookahead_s"] = mission.map.lookahead_s
+    data["map"] = {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
+                   "lookahead_s": mission.map.lookahead_s}
+    data["estimator"] = {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
+                         "torque_cutoff_hz": mission.estimator.torque_cutoff_hz,
+                         "residual_cutoff_hz": mission.estimator.residual_cutoff_hz}
+    data["controller"] = {"kp_s2": list(mission.controller.kp_s2), "kd_s": list(mission.controller.kd_s),
+                          "max_tilt_deg": mission.controller.max_tilt_deg}
+    data["route_ned_m"] = [list(p) for p in mission.route.points_ned_m]
+    data["still_world"] = STILL_WORLD
+    data["lockstep"] = bool(options.lockstep)
+    data["mission_file"] = mission.path
+    data["command"] = " ".join(shlex.quote(a) for a in (argv if argv is not None else _default_argv(mission, options)))
+    data["flights"] = [
+        {"group": o.plan.group, "variant": o.plan.variant, "seed": o.plan.seed, "world": o.plan.world,
+         "twin": o.plan.twin,
+         "run_dir": os.path.relpath(o.plan.run_dir, out_dir), "command": o.plan.command(options.lockstep),
+         "aborted": o.aborted, "abort_reason": o.abort_reason,
+         "return_rmse_m": o.legs_rmse_m.get("return"), "outbound_rmse_m": o.legs_rmse_m.get("outbound"),
+         "vehicle_time_s": o.vehicle_time_s, "wall_time_s": o.wall_time_s}
+        for o in outcomes]
+    data["per_seed"] = per_flight
+    data["aborted_flights"] = [os.path.relpath(o.plan.run_dir, out_dir) for o in outcomes if o.aborted]
+    data["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
+                       "processor": _processor(), "cpus": os.cpu_count()}
+    data["wall_time_s"] = wall_time_s
+    data["vehicle_time_s"] = float(sum(o.vehicle_time_s for o in outcomes))
+    data["finished_utc"] = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return data
+
+
+def _processor() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _default_argv(mission: Mission, options: ExperimentOptions) -> list[str]:
+    argv = ["gcs", "experiment", mission.path, "--sitl"] + (["--lockstep"] if options.lockstep else [])
+    argv += ["--variants", ",".join(options.variants), "--repeats", str(options.repeats)]
+    if options.first_seed != DEFAULT_FIRST_SEED:
+        argv += ["--first-seed", str(options.first_seed)]
+    if options.world:
+        argv += ["--world", options.world]
+    if not options.slow_comparison:
+        argv.append("--no-slow-comparison")
+    if options.out_dir is not None:
+        argv += ["--out", str(options.out_dir)]
+    return argv
+
+
+# -- running -----------------------------------------------------------------------------------
+class _NullDisplay:
+    def start(self) -> None: ...
+    def update(self, status) -> None: ...
+    def stop(self, final=None) -> None: ...
+
+
+def make_out_dir(mission: Mission, options: ExperimentOptions) -> Path:
+    if options.out_dir is not None:
+        out = Path(options.out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        return out
+    from groundstation.app.flight import utc_stamp
+    root = Path(options.runs_root)
+    root.mkdir(parents=True, exist_ok=True)
+    base = f"{utc_stamp()}-{mission.name}-experiment"
+    for i in range(1, 1000):
+        out = root / (base if i == 1 else f"{base}-{i}")
+        try:
+            out.mkdir()
+            return out
+        except FileExistsError:
+            continue
+    raise OSError(f"{root}: cannot create an experiment directory for {base}")
+
+
+def fly_one(plan: FlightPlan, options: ExperimentOptions, console) -> FlightOutcome:
+    """Fly one planned flight and read back its flight.csv."""
+    from groundstation.app.flight import FlyOptions, fly
+
+    fly_fn = options.fly or fly
+    fo = FlyOptions(sitl=options.sitl, lockstep=options.lockstep, out_dir=plan.run_dir, dashboard=False,
+                    write_plots=options.flight_plots, console=console, display=_NullDisplay(), quiet=True,
+                    sitl_command=options.sitl_command)
+    result = fly_fn(plan.mission, fo)
+    table = None
+    legs: dict = {}
+    csv_path = Path(result.run_dir) / "flight.csv"
+    try:
+        table = runlog.read_flight_csv(csv_path)
+        legs = {leg: leg_rmse_m(table, leg) for leg in runlog.LEGS}
+    except runlog.RunFileError:
+        table = None
+    return FlightOutcome(plan, bool(result.aborted), result.abort_reason, legs, float(result.vehicle_time_s),
+                         float(result.wall_time_s), table)
+
+
+def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOptions(),
+                   argv: Sequence[str] | None = None) -> ExperimentResult:
+    """Fly every planned flight, write experiment.json and the plots; returns the result.
+
+    Raises ExperimentError (a twin whose ticks do not line up), and whatever ``flight.fly``
+    raises for a flight that cannot start (NoLinkError, LinkError, SitlError).
+    """
+    from rich.console import Console
+
+    console = options.console if options.console is not None else Console()
+
+    def say(text: str) -> None:
+        if not options.quiet:
+            console.print(text, markup=False, highlight=False, soft_wrap=True)
+
+    if not options.sitl:
+        raise ExperimentError("--sitl is required: an experiment sets the world and the seed of every flight and "
+                              "flies still-air twins, which only the simulated vehicle can do")
+    bad = [v for v in options.variants if v not in RETURN_MODES]
+    if bad or not options.variants:
+        raise ExperimentError(f"--variants: each must be one of {', '.join(RETURN_MODES)}, got "
+                              f"{','.join(options.variants) or 'nothing'}")
+    if options.repeats < 1:
+        raise ExperimentError(f"--repeats: must be >= 1, got {options.repeats}")
+    out_dir = make_out_dir(mission, options)
+    if options.slow_comparison:
+        write_slow_mission_file(mission, out_dir / "slow" / f"{slow_mission(mission).name}.yaml")
+    plans = plan_flights(mission, options, out_dir)
+    say(f"experiment {mission.name}: {len(plans)} flights ({len(options.variants)} variants x {options.repeats} "
+        f"repeats, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
+        f"in {out_dir}")
+    outcomes: list[FlightOutcome] = []
+    wall0 = time.monotonic()
+    for i, plan in enumerate(plans, 1):
+        t0 = time.monotonic()
+        outcome = fly_one(plan, options, console)
+        outcomes.append(outcome)
+        ret = outcome.legs_rmse_m.get("return")
+        status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
+            f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
+        say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
+            f"({time.monotonic() - t0:.1f} s)")
+    data = build_experiment_json(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv)
+    runlog.write_json_atomic(out_dir / "experiment.json", data)
+    plots: list[Path] = []
+    if options.plots:
+        try:
+            from groundstation.app import experiment_plots
+            plots = experiment_plots.write_plots(out_dir, data, outcomes)
+        except Exception as exc:  # a picture must never cost the figures
+            say(f"warning: plots not drawn: {type(exc).__name__}: {exc}")
+    return ExperimentResult(out_dir, data, outcomes, plots)
+
+
+# -- terminal summary --------------------------------------------------------------------------
+def _mm(stats: Mapping | None) -> str:
+    if not stats or stats.get("mean") is None:
+        return "-"
+    return f"{stats['mean'] * 1000:.1f} ± {stats['std'] * 1000:.1f}"
+
+
+def _pct(x: float | None) -> str:
+    """A reduction as words: 43.2 -> '43 % lower', -10 -> '10 % higher'."""
+    if x is None:
+        return "-"
+    return f"{abs(x):.0f} % {'lower' if x >= 0 else 'higher'}"
+
+
+def print_summary(data: Mapping, console) -> None:
+    """The figures of experiment.json as rich tables (mm, mean ± sample std)."""
+    from rich.table import Table
+
+    table = Table(title=f"{data['mission']} in {data['world']}: {data['repeats']} repeat(s), position error RMSE, "
+                        "mm (mean ± std)", title_justify="left")
+    for col in ("variant", "return", "outbound", "return, wind", "outbound, wind", "return vs baseline",
+                "wind vs baseline"):
+        table.add_column(col, justify="left" if col == "variant" else "right")
+    all_red = data.get("reduction_pct_all", {})
+    for variant, v in data["variants"].items():
+        r = all_red.get(f"{variant}_vs_baseline", {})
+        table.add_row(variant, _mm(v["return_rmse_m"]), _mm(v["outbound_rmse_m"]), _mm(v["return_wind_rmse_m"]),
+                      _mm(v["outbound_wind_rmse_m"]), _pct(r.get("return_rmse_m")) if variant != "baseline" else "",
+                      _pct(r.get("return_wind_rmse_m")) if variant != "baseline" else "")
+    console.print(table)
+    red = data["reduction_pct"]
+    console.print(f"map against baseline: return RMSE {_pct(red['map_vs_baseline'])}, wind-induced part "
+                  f"{_pct(red['wind_map_vs_baseline'])}; oracle against baseline: return RMSE "
+                  f"{_pct(red['oracle_vs_baseline'])} (the paper: map 43 % lower in the jet, 14 % in the complex flow)",
+                  markup=False, highlight=False)
+    chk = data.get("checks", {})
+    if chk.get("map_return_wind_le_outbound_wind") is not None:
+        console.print(f"map's wind-induced return error {chk['map_return_wind_rmse_m'] * 1000:.1f} mm at "
+                      f"{data['speeds_m_s']['return']:g} m/s vs the outbound's {chk['outbound_wind_rmse_m'] * 1000:.1f} "
+                      f"mm at {data['speeds_m_s']['outbound']:g} m/s", markup=False, highlight=False)
+    slow = data.get("slow_comparison")
+    if slow:
+        st = Table(title=f"slow leg ({slow['speed_m_s']:g} m/s return): the paper's first comparison, mm",
+                   title_justify="left")
+        for col in ("variant", "slow return", "slow return, wind"):
+            st.add_column(col, justify="left" if col == "variant" else "right")
+        for variant, v in slow["variants"].items():
+            st.add_row(variant, _mm(v["return_rmse_m"]), _mm(v["return_wind_rmse_m"]))
+        console.print(st)
+        sr = slow["reduction_pct"]
+        console.print(f"baseline against pd on the slow leg: return RMSE {_pct(sr['baseline_vs_pd'])}, wind-induced "
+                      f"part {_pct(sr['wind_baseline_vs_pd'])}", markup=False, highlight=False)
+    if data.get("aborted_flights"):
+        console.print(f"aborted flights (left out of the figures): {', '.join(data['aborted_flights'])}",
+                      markup=False, highlight=False)
+
+
+# -- command line ------------------------------------------------------------------------------
+def _variant_list(text: str) -> tuple[str, ...]:
+    items = tuple(v.strip() for v in text.split(",") if v.strip())
+    bad = [v for v in items if v not in RETURN_MODES]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(f"each variant must be one of {', '.join(RETURN_MODES)}, got {text!r}")
+    if len(set(items)) != len(items):
+        raise argparse.ArgumentTypeError(f"a variant is repeated in {text!r}")
+    return items
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {n}")
+    return n
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {n}")
+    return n
+
+
+def configure_parser(parser: argparse.ArgumentParser) -> None:
+    """Add ``gcs experiment``'s arguments to its sub-parser."""
+    parser.description = ("Fly MISSION.yaml once per return mode and repeat (repeat i with seed i for every mode), "
+                          "each flight with its still-air twin, plus the paper's slow pd/baseline comparison; "
+                          "write experiment.json, the plots and one run directory per flight.")
+    parser.add_argument("mission", metavar="MISSION.yaml")
+    parser.add_argument("--sitl", action="store_true", help="fly the simulated vehicle (required: the experiment "
+                                                            "sets each flight's world and seed)")
+    parser.add_argument("--lockstep", action="store_true", help="with --sitl: lockstep simulation (fast, "
+                                                                "deterministic; the twins' ticks line up)")
+    parser.add_argument("--variants", type=_variant_list, default=DEFAULT_VARIANTS, metavar="LIST",
+                        help=f"comma-separated return modes (default {','.join(DEFAULT_VARIANTS)})")
+    parser.add_argument("--repeats", type=_positive_int, default=DEFAULT_REPEATS, metavar="N",
+                        help=f"repeats per variant (default {DEFAULT_REPEATS})")
+    parser.add_argument("--first-seed", type=_nonnegative_int, default=DEFAULT_FIRST_SEED, metavar="S",
+                        help=f"seed of the first repeat (default {DEFAULT_FIRST_SEED}; repeat i flies S + i - 1)")
+    parser.add_argument("--world", metavar="NAME|PATH", help="overrides the mission's sitl.world")
+    parser.add_argument("--out", metavar="DIR", help="experiment directory (default runs/<UTC time>-<mission>-experiment/)")
+    parser.add_argument("--no-slow-comparison", action="store_true",
+                        help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
+    parser.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
+    parser.add_argument("--no-plots", action="store_true", help="no experiment plots")
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    """Register ``experiment`` on the ``gcs`` sub-parsers; returns its parser."""
+    parser = subparsers.add_parser("experiment", help="fly the paper's comparison (several return modes, repeats)")
+    configure_parser(parser)
+    parser.set_defaults(func=experiment_command)
+    return parser
+
+
+def _error(message: str, code: int) -> int:
+    print(f"gcs experiment: {message}", file=sys.stderr)
+    return code
+
+
+def experiment_command(args: argparse.Namespace) -> int:
+    """``gcs experiment``: returns the exit code (0 done, 2 bad input, 3 no link, 4 a flight aborted)."""
+    from rich.console import Console
+
+    from groundstation.app.sitl_process import SitlError
+    from groundstation.link.connection import LinkError
+    from groundstation.link.session import NoLinkError
+
+    if not args.sitl:
+        return _error("--sitl is required: an experiment sets the world and the seed of every flight and flies "
+                      "still-air twins, which only the simulated vehicle can do", EXIT_BAD_INPUT)
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        return _error(str(exc), EXIT_BAD_INPUT)
+    console = Console()
+    options = ExperimentOptions(sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
+                                first_seed=args.first_seed, out_dir=args.out, world=args.world,
+                                slow_comparison=not args.no_slow_comparison, flight_plots=args.flight_plots,
+                                plots=not args.no_plots, console=console)
+    try:
+        result = run_experiment(mission, options)
+    except TickMismatchError as exc:
+        return _error(str(exc), EXIT_INTERNAL)
+    except ExperimentError as exc:
+        return _error(str(exc), EXIT_BAD_INPUT)
+    except MissionError as exc:
+        return _error(str(exc), EXIT_BAD_INPUT)
+    except (NoLinkError, LinkError) as exc:
+        return _error(str(exc), EXIT_NO_LINK)
+    except SitlError as exc:
+        return _error(str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    print_summary(result.data, console)
+    for p in result.plots:
+        console.print(f"plot: {p}", markup=False, highlight=False, soft_wrap=True)
+    console.print(f"experiment directory: {result.out_dir}", markup=False, highlight=False, soft_wrap=True)
+    return result.exit_code
+
+
+run = experiment_command
+"""``gcs``'s name for the command (cli.py calls ``configure_parser`` and ``run``)."""
+
+__all__ = ["ExperimentOptions", "ExperimentResult", "ExperimentError", "TickMismatchError", "FlightPlan",
+           "run_experiment", "plan_flights", "wind_rmse_m", "leg_rmse_m", "summary_stats", "reduction_pct",
+           "build_experiment_json", "print_summary", "configure_parser", "add_parser", "experiment_command", "run",
+           "slow_mission", "STILL_WORLD"]

@@ -1,0 +1,317 @@
+"""gcs experiment without a vehicle: the statistics, the wind-induced RMSE on hand-made logs, the
+tick checks, and the whole orchestration with a stand-in for ``flight.fly`` that writes logs whose
+figures are known in closed form."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from groundstation.app import cli, experiment, runlog
+from groundstation.app.experiment import (ExperimentError, ExperimentOptions, TickMismatchError, reduction_pct,
+                                          run_experiment, summary_stats, wind_rmse_m)
+from groundstation.app.mission import load_mission
+
+REPO = Path(__file__).resolve().parents[2]
+JET_MISSION = REPO / "missions" / "jet_roundtrip.yaml"
+DT = 0.02
+
+
+# -- hand-made flight logs ----------------------------------------------------------------------
+def write_log(path: Path, legs: list[tuple[str, list[tuple[float, float, float]]]], t0: float = 0.0) -> Path:
+    """flight.csv with the given phases, each a list of per-tick error vectors (p - p_ref, m)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    t = t0
+    with runlog.FlightCsvWriter(path) as w:
+        for phase, errors in legs:
+            for k, e in enumerate(errors):
+                ref = (0.0, -1.0 + 0.01 * k, -1.0)
+                pos = tuple(r + d for r, d in zip(ref, e))
+                w.write(runlog.FlightRow(round(t, 6), phase, ref, pos, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), 1.5,
+                                         (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), None))
+                t += DT
+    return path
+
+
+def table(tmp_path: Path, name: str, legs, t0: float = 0.0) -> runlog.FlightTable:
+    return runlog.read_flight_csv(write_log(tmp_path / name / "flight.csv", legs, t0))
+
+
+# -- statistics ---------------------------------------------------------------------------------
+def test_summary_stats_mean_and_sample_std():
+    s = summary_stats([1.0, 2.0, 3.0, 4.0])
+    assert s["mean"] == pytest.approx(2.5)
+    # sum of squared deviations 2.25 + 0.25 + 0.25 + 2.25 = 5, over n - 1 = 3
+    assert s["std"] == pytest.approx(math.sqrt(5.0 / 3.0))
+    assert s["values"] == [1.0, 2.0, 3.0, 4.0]
+
+
+def test_summary_stats_single_and_empty():
+    assert summary_stats([0.25]) == {"mean": 0.25, "std": 0.0, "values": [0.25]}
+    assert summary_stats([]) == {"mean": None, "std": None, "values": []}
+
+
+def test_reduction_pct():
+    assert reduction_pct(0.57, 1.0) == pytest.approx(43.0)
+    assert reduction_pct(0.02, 0.01) == pytest.approx(-100.0)
+    assert reduction_pct(None, 1.0) is None
+    assert reduction_pct(1.0, 0.0) is None
+
+
+# -- wind-induced error -------------------------------------------------------------------------
+def test_wind_rmse_hand_value(tmp_path):
+    # flight: return error (0.03, 0, 0) for 5 ticks then (0, 0.04, 0) for 5; twin: (0.01, 0, 0) throughout.
+    # differences: (0.02, 0, 0) -> 0.0004 m^2, and (-0.01, 0.04, 0) -> 0.0017 m^2; mean 0.00105
+    flight = table(tmp_path, "w", [("takeoff", [(0, 0, 0.3)] * 4), ("outbound", [(0, 0.01, 0)] * 6),
+                                   ("return", [(0.03, 0, 0)] * 5 + [(0, 0.04, 0)] * 5), ("land", [(0, 0, 0.2)] * 3)])
+    still = table(tmp_path, "s", [("takeoff", [(0, 0, 0.1)] * 4), ("outbound", [(0, 0.01, 0)] * 6),
+                                  ("return", [(0.01, 0, 0)] * 10), ("land", [(0, 0, 0.0)] * 7)])
+    assert wind_rmse_m(flight, still, "return") == pytest.approx(math.sqrt(0.00105), rel=1e-12)
+    assert wind_rmse_m(flight, still, "outbound") == 0.0
+    # the leg RMSE itself: sqrt((5 * 0.03^2 + 5 * 0.04^2) / 10) = sqrt(0.00125)
+    assert experiment.leg_rmse_m(flight, "return") == pytest.approx(math.sqrt(0.00125), rel=1e-12)
+    assert experiment.leg_rmse_m(flight, "hold") is None
+
+
+def test_wind_rmse_identical_flights_is_exactly_zero(tmp_path):
+    legs = [("outbound", [(0.001 * k, -0.002, 0.0005) for k in range(8)]), ("return", [(0.004, 0.001, -0.003)] * 5)]
+    assert wind_rmse_m(table(tmp_path, "a", legs), table(tmp_path, "b", legs), "return") == 0.0
+
+
+def test_wind_rmse_refuses_different_tick_counts(tmp_path):
+    flight = table(tmp_path, "w", [("outbound", [(0, 0, 0)] * 6), ("return", [(0.01, 0, 0)] * 10)])
+    still = table(tmp_path, "s", [("outbound", [(0, 0, 0)] * 6), ("return", [(0.01, 0, 0)] * 9)])
+    with pytest.raises(TickMismatchError, match=r"return leg: flight has 10 ticks, still-air twin has 9.*lockstep"):
+        wind_rmse_m(flight, still, "return")
+
+
+def test_wind_rmse_refuses_shifted_ticks(tmp_path):
+    legs = [("outbound", [(0, 0, 0)] * 6), ("return", [(0.01, 0, 0)] * 10)]
+    flight = table(tmp_path, "w", legs)
+    still = table(tmp_path, "s", legs, t0=0.04)
+    with pytest.raises(TickMismatchError, match=r"outbound leg: tick 0 is at t = 0.000 s in A but 0.040 s in B"):
+        wind_rmse_m(flight, still, "outbound", ("A", "B"))
+
+
+def test_wind_rmse_of_a_leg_neither_flew(tmp_path):
+    legs = [("outbound", [(0, 0, 0)] * 3)]
+    with pytest.raises(ExperimentError, match="return leg: neither"):
+        wind_rmse_m(table(tmp_path, "a", legs), table(tmp_path, "b", legs), "return")
+
+
+# -- orchestration with a stand-in flight ---------------------------------------------------------
+STILL_X_M = {"pd": 0.010, "baseline": 0.008, "map": 0.006, "oracle": 0.007}
+"""Return error along north that every flight of a variant has, wind or not (its own dynamics)."""
+WIND_E_M = {"pd": 0.030, "baseline": 0.020, "map": 0.004, "oracle": 0.010}
+"""Extra return error along east in wind, times (1 + seed / 10)."""
+OUTBOUND_E_M = 0.003
+OUT_TICKS, RET_TICKS = 12, 7
+
+
+@dataclass
+class _FakeResult:
+    run_dir: Path
+    report: dict
+    aborted: bool
+    abort_reason: str | None
+    vehicle_time_s: float
+    wall_time_s: float
+    ticks: int
+
+
+class FakeFly:
+    """Writes a flight.csv whose return error is (STILL_X, WIND_E (1 + seed/10), 0) in wind and
+    (STILL_X, 0, 0) in still air; the slow mission (return speed 0.1) halves the wind part."""
+
+    def __init__(self, abort=None, shift_twin_ticks=False):
+        self.calls = []
+        self.abort = abort  # (world, variant, seed) to abort
+        self.shift_twin_ticks = shift_twin_ticks
+
+    def __call__(self, mission, options):
+        world, seed, mode = mission.sitl.world, mission.sitl.seed, mission.return_leg.mode
+        self.calls.append((mission.name, world, mode, seed, Path(options.out_dir), options.lockstep, options.display,
+                           options.quiet, options.write_plots))
+        run_dir = Path(options.out_dir)
+        slow = mission.return_leg.speed_m_s == mission.outbound.speed_m_s
+        wind = 0.0 if world == "still" else WIND_E_M[mode] * (1 + seed / 10) * (0.5 if slow else 1.0)
+        out_wind = 0.0 if world == "still" else 0.002
+        ret_ticks = RET_TICKS + (1 if (self.shift_twin_ticks and world == "still") else 0)
+        write_log(run_dir / "flight.csv", [
+            ("takeoff", [(0, 0, 0.2)] * 5), ("outbound", [(0, OUTBOUND_E_M + out_wind, 0)] * OUT_TICKS),
+            ("hold", [(0, 0, 0)] * 3), ("return", [(STILL_X_M[mode], wind, 0)] * ret_ticks), ("land", [(0, 0, 0)] * 4)])
+        aborted = self.abort == (world, mode, seed)
+        return _FakeResult(run_dir, {}, aborted, "tracking error" if aborted else None, 1.0, 0.1, 31)
+
+
+def expected_return_rmse(mode: str, seed: int, slow: bool = False) -> float:
+    w = WIND_E_M[mode] * (1 + seed / 10) * (0.5 if slow else 1.0)
+    return math.hypot(STILL_X_M[mode], w)
+
+
+@pytest.fixture(scope="module")
+def fake_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp")
+    fake = FakeFly()
+    mission = load_mission(JET_MISSION)
+    opts = ExperimentOptions(sitl=True, lockstep=True, repeats=2, out_dir=out, fly=fake, quiet=True)
+    result = run_experiment(mission, opts)
+    return result, fake, out
+
+
+def test_every_flight_flown_once_with_its_seed_world_and_directory(fake_run):
+    result, fake, out = fake_run
+    # 4 variants x 2 seeds x (flight + twin) + 2 slow variants x 2 seeds x 2
+    assert len(fake.calls) == 16 + 8
+    main = [c for c in fake.calls if c[0] == "jet_roundtrip"]
+    assert sorted((c[1], c[2], c[3]) for c in main) == sorted(
+        (w, m, s) for w in ("jet", "still") for m in ("pd", "baseline", "map", "oracle") for s in (1, 2))
+    for name, world, mode, seed, run_dir, lockstep, display, quiet, plots in main:
+        assert run_dir == out / world / mode / f"seed{seed}"
+        assert lockstep and quiet and display is not None and plots is False
+    slow = [c for c in fake.calls if c[0] == "jet_roundtrip_slow"]
+    assert sorted((c[1], c[2], c[3]) for c in slow) == sorted(
+        (w, m, s) for w in ("jet", "still") for m in ("pd", "baseline") for s in (1, 2))
+    assert all(c[4] == out / "slow" / c[1] / c[2] / f"seed{c[3]}" for c in slow)
+    # each twin right after its flight
+    for a, b in zip(fake.calls[::2], fake.calls[1::2]):
+        assert (a[1], b[1]) == ("jet", "still") and a[2:4] == b[2:4]
+
+
+def test_experiment_json_has_design_fields_with_hand_values(fake_run):
+    result, fake, out = fake_run
+    data = json.loads((out / "experiment.json").read_text())
+    assert data == result.data
+    assert (data["mission"], data["world"], data["repeats"]) == ("jet_roundtrip", "jet", 2)
+    assert list(data["variants"]) == ["pd", "baseline", "map", "oracle"]
+    for mode, v in data["variants"].items():
+        for key in ("return_rmse_m", "outbound_rmse_m", "return_wind_rmse_m", "outbound_wind_rmse_m"):
+            assert set(v[key]) == {"mean", "std", "values"} and len(v[key]["values"]) == 2
+        want = [expected_return_rmse(mode, s) for s in (1, 2)]
+        assert v["return_rmse_m"]["values"] == pytest.approx(want, rel=1e-12)
+        assert v["return_rmse_m"]["std"] == pytest.approx(abs(want[1] - want[0]) / math.sqrt(2), rel=1e-9)
+        assert v["return_wind_rmse_m"]["values"] == pytest.approx([WIND_E_M[mode] * 1.1, WIND_E_M[mode] * 1.2],
+                                                                  rel=1e-12)
+        assert v["outbound_rmse_m"]["values"] == pytest.approx([OUTBOUND_E_M + 0.002] * 2, rel=1e-12)
+        assert v["outbound_wind_rmse_m"]["values"] == pytest.approx([0.002] * 2, rel=1e-9)
+    assert set(data["reduction_pct"]) == {"map_vs_baseline", "oracle_vs_baseline", "wind_map_vs_baseline"}
+
+
+def test_reductions_agree_with_the_values(fake_run):
+    data = fake_run[0].data
+    mean = {m: np.mean(v["return_rmse_m"]["values"]) for m, v in data["variants"].items()}
+    wind = {m: np.mean(v["return_wind_rmse_m"]["values"]) for m, v in data["variants"].items()}
+    red = data["reduction_pct"]
+    assert red["map_vs_baseline"] == pytest.approx(100 * (1 - mean["map"] / mean["baseline"]), rel=1e-12)
+    assert red["oracle_vs_baseline"] == pytest.approx(100 * (1 - mean["oracle"] / mean["baseline"]), rel=1e-12)
+    # wind parts 0.004 vs 0.020 times the same seed factors: exactly 80 % lower
+    assert red["wind_map_vs_baseline"] == pytest.approx(80.0, rel=1e-9)
+    assert data["checks"]["map_return_wind_le_outbound_wind"] is False  # 4.6 mm vs 2 mm
+
+
+def test_slow_comparison_pd_against_baseline(fake_run):
+    slow = fake_run[0].data["slow_comparison"]
+    assert slow["speed_m_s"] == 0.1 and list(slow["variants"]) == ["pd", "baseline"]
+    for mode in ("pd", "baseline"):
+        assert slow["variants"][mode]["return_rmse_m"]["values"] == pytest.approx(
+            [expected_return_rmse(mode, s, slow=True) for s in (1, 2)], rel=1e-12)
+    pd_w = np.mean(slow["variants"]["pd"]["return_wind_rmse_m"]["values"])
+    bl_w = np.mean(slow["variants"]["baseline"]["return_wind_rmse_m"]["values"])
+    assert slow["reduction_pct"]["wind_baseline_vs_pd"] == pytest.approx(100 * (1 - bl_w / pd_w), rel=1e-12)
+    # the mission file its commands name exists and flies the return at the outbound's speed
+    m = load_mission(slow["mission_file"])
+    assert (m.name, m.return_leg.speed_m_s, m.outbound.speed_m_s) == ("jet_roundtrip_slow", 0.1, 0.1)
+
+
+def test_extras_and_commands(fake_run):
+    result, fake, out = fake_run
+    data = result.data
+    assert data["seeds"] == [1, 2]
+    assert data["speeds_m_s"] == {"outbound": 0.1, "return": 1.0}
+    assert data["lookahead_s"] == load_mission(JET_MISSION).map.lookahead_s
+    assert data["aborted_flights"] == []
+    f = next(f for f in data["flights"] if f["world"] == "jet" and f["variant"] == "map" and f["seed"] == 2)
+    assert f["run_dir"] == "jet/map/seed2"
+    assert f["command"].startswith("gcs fly ") and "--world jet --seed 2 --return-mode map" in f["command"]
+    assert "--lockstep" in data["command"] and "--repeats 2" in data["command"]
+
+
+def test_plots_written(fake_run):
+    result, _, out = fake_run
+    assert sorted(p.name for p in result.plots) == ["error_vs_time.png", "return_rmse.png"]
+    for p in result.plots:
+        assert p.stat().st_size > 5000 and p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_summary_table_prints_every_variant(fake_run):
+    from rich.console import Console
+
+    console = Console(record=True, width=160)
+    experiment.print_summary(fake_run[0].data, console)
+    text = console.export_text()
+    main_table = text.split("slow leg")[0]
+    rows = {line.split()[1]: line for line in main_table.splitlines() if line.startswith("│ ")}
+    assert set(rows) == {"pd", "baseline", "map", "oracle"}
+    # baseline's wind part, seeds 1 and 2: 22 and 24 mm -> 23.0 mean, std 2 / sqrt(2) = 1.4
+    assert "23.0 ± 1.4" in rows["baseline"]
+    assert "80 % lower" in rows["map"] and "50 % higher" in rows["pd"]
+
+
+def test_aborted_flight_is_left_out_and_reported(tmp_path):
+    fake = FakeFly(abort=("jet", "map", 2))
+    result = run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+        repeats=2, variants=("baseline", "map"), out_dir=tmp_path, fly=fake, quiet=True, plots=False,
+        slow_comparison=False))
+    assert result.data["aborted_flights"] == ["jet/map/seed2"]
+    assert result.exit_code == 4
+    assert result.data["variants"]["map"]["seeds"] == [1]
+    assert result.data["variants"]["map"]["return_wind_rmse_m"]["values"] == pytest.approx([WIND_E_M["map"] * 1.1])
+
+
+def test_misaligned_twin_fails_clearly(tmp_path):
+    with pytest.raises(TickMismatchError, match=r"return leg: .*jet/baseline/seed1.* has 7 ticks, .*still/baseline/"
+                                                 r"seed1.* has 8"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+            repeats=1, variants=("baseline",), out_dir=tmp_path, fly=FakeFly(shift_twin_ticks=True), quiet=True,
+            plots=False, slow_comparison=False))
+
+
+def test_still_world_mission_twins_get_their_own_directories(tmp_path):
+    fake = FakeFly()
+    run_experiment(load_mission(REPO / "missions" / "still_roundtrip.yaml"), ExperimentOptions(
+        repeats=1, variants=("map",), out_dir=tmp_path, fly=fake, quiet=True, plots=False, slow_comparison=False))
+    assert [c[4] for c in fake.calls] == [tmp_path / "still" / "map" / "seed1", tmp_path / "still_twin" / "map" / "seed1"]
+
+
+def test_experiment_without_sitl_is_refused():
+    with pytest.raises(ExperimentError, match="--sitl is required"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(sitl=False, fly=FakeFly()))
+
+
+# -- command line -------------------------------------------------------------------------------
+def test_cli_requires_sitl(capsys):
+    assert cli.main(["experiment", str(JET_MISSION)]) == 2
+    assert "gcs experiment: --sitl is required" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--variants", "map,fast"], "each variant must be one of pd, baseline, map, oracle"),
+    (["--variants", "map,map"], "a variant is repeated"),
+    (["--repeats", "0"], "must be >= 1, got 0"),
+    (["--repeats", "two"], "must be an integer"),
+])
+def test_cli_bad_options_exit_2(capsys, args, message):
+    assert cli.main(["experiment", str(JET_MISSION), "--sitl"] + args) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_cli_bad_mission_exit_2(tmp_path, capsys):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nroute: {a_ned_m: [0, 0, -1], b_ned_m: [0, 1, -1]}\nreturn: {speed_m_s: -1}\n")
+    assert cli.main(["experiment", str(bad), "--sitl"]) == 2
+    assert f"{bad}: return.speed_m_s: must be > 0" in capsys.readouterr().err
