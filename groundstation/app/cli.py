@@ -144,7 +144,7 @@ def _fly(args: argparse.Namespace) -> int:
     except SitlError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
     except KeyboardInterrupt:
-        return _error(cmd, "interrupted before the flight started", EXIT_INTERRUPTED)
+        return _error(cmd, "interrupted", EXIT_INTERRUPTED)
     except Exception as exc:  # a bug: still one line, with the type
         return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
     try:

@@ -884,14 +884,16 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
         "link": {"packets_received": stats.packets_received if stats else 0,
                  "packets_lost": stats.packets_lost if stats else 0,
                  "bad_data": stats.bad_data if stats else 0,
+                 "unsigned_received": stats.unsigned_received if stats else 0,
                  "setpoint_resends": runner.clock.kicks if runner is not None else 0,
                  "signed": bool(connection.signing) if connection is not None else False},
         "warnings": list(runner.warnings) if runner is not None else [],
         "mission_file": mission.path,
         "finished_utc": utc_stamp(),
     }
-    if sitl is not None and sitl.returncode not in (None, 0, -15):
-        extra["sitl_exit_code"] = sitl.returncode
+    if sitl is not None:
+        extra["sitl"] = {"command": sitl.command, "pid": sitl.proc.pid if sitl.proc else None,
+                         "exit_code": sitl.returncode}
     report = runlog.build_report(mission.name, mission.return_leg.mode, legs, aborted, reason, **extra)
     runlog.write_json_atomic(run_dir / "report.json", report)
     return report
@@ -905,6 +907,8 @@ def _write_plots(run_dir: Path, warnings: list[str], say) -> None:
     notes: list[str] = []
     try:
         plots.write_plots(run_dir, notes)
+    except KeyboardInterrupt:
+        say("plots skipped (interrupted); `gcs report RUN_DIR` draws them")
     except Exception as exc:  # a plot must never cost the flight's files
         say(f"warning: plots not drawn: {exc}")
 

@@ -10,8 +10,11 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -151,3 +154,41 @@ def test_tiny_tracking_limit_aborts_exit_4_with_the_run_written(tmp_path):
     assert r["aborted"] is True and "tracking error" in r["abort_reason"]
     assert "aborted: tracking error" in proc.stderr
     assert (out / "flight.csv").exists() and (out / "telemetry.tlog").exists()
+
+
+def test_signed_flight(tmp_path):
+    key = tmp_path / "key.hex"
+    key.write_text(bytes(range(100, 132)).hex())
+    proc, out = fly(tmp_path, MISSIONS / "short_jet.yaml", "--signing-key-file", str(key))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = report(out)
+    assert r["link"]["signed"] is True and r["link"]["bad_data"] == 0
+    assert "--signing-key-file" in r["sitl"]["command"]  # the SITL got the key too, so it checked ours
+
+
+def test_ctrl_c_mid_flight_lands_writes_the_run_and_stops_the_sitl(tmp_path):
+    out = tmp_path / "run"
+    exe = BIN / "gcs"
+    proc = subprocess.Popen([str(exe), "fly", str(MISSIONS / "jet_roundtrip.yaml"), "--sitl", "--lockstep",
+                             "--no-dashboard", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and proc.poll() is None:  # until the outbound is being flown
+            csv_path = out / "flight.csv"
+            if csv_path.exists() and ",outbound," in csv_path.read_text():
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the flight ended before it could be interrupted"
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 4, err[-2000:]
+    r = report(out)
+    assert r["aborted"] is True and "Ctrl-C" in r["abort_reason"]
+    assert rows(out)[-1]["phase"] == "land"
+    assert r["sitl"]["exit_code"] is not None  # reaped
+    with pytest.raises(ProcessLookupError):
+        os.kill(r["sitl"]["pid"], 0)
