@@ -170,7 +170,6 @@ class Link:
         The sender of the latest datagram that held a valid message becomes the peer.
         """
         out: list[mavlink.MAVLink_message] = []
-        mav = self.mav
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)

@@ -295,10 +295,13 @@ def test_losing_setpoints_in_real_time_lands_and_disarms(vehicle_factory):
     hover = p["VEH_MASS_KG"] * p["VEH_GRAVITY"] / p["VEH_THR_MAX_N"]
 
     def stream(thrust: float, seconds: float) -> None:
+        """Setpoints at 50 Hz of wall time, draining telemetry in between."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             v.setpoint(thrust)
-            v.conn.recv_match(blocking=True, timeout=0.02)   # paces at ~50 Hz and drains input
+            next_s = time.monotonic() + 0.02
+            while (left := next_s - time.monotonic()) > 0:
+                v.conn.recv_match(blocking=True, timeout=left)
 
     stream(0.0, 0.3)
     assert v.command(M.MAV_CMD_DO_SET_MODE, 1, 6, 0).result == M.MAV_RESULT_ACCEPTED
