@@ -56,6 +56,7 @@ from groundstation.link.session import CommandError, NoLinkError, ParamError, Se
 from groundstation.link.telemetry import LinkLostError, MessageRates, Telemetry, TickSample, VehicleClock
 from groundstation.method import estimation
 from groundstation.method.control import PositionController
+from groundstation.method.dmap import DisturbanceMap, MapFeedForward
 from groundstation.method.frames import tilt_from_quat, yaw_from_quat
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 
@@ -224,11 +225,12 @@ class FlightRunner:
         self.sender = AttitudeSetpointSender(session, profile, v.max_thrust_n)
         self.controller = PositionController(controller_gains(mission), v.mass_kg, estimation.GRAVITY_M_S2)
         est = mission.estimator
-        self.force_est = estimation.ForceEstimator(v.mass_kg, est.force_cutoff_hz, TICK_S)
+        self.force_est = estimation.ForceEstimator(v.mass_kg, est.force_cutoff_hz, TICK_S,
+                                                   bias_cutoff_hz=est.bias_cutoff_hz)
         self.torque_filter = estimation.TorqueFilter(est.torque_cutoff_hz, TICK_S)
         self.motor = estimation.MotorThrustModel(v.motor_time_constant_s, TICK_S, 0.0)
         self.return_est: estimation.ReturnForceEstimator | None = None
-        from groundstation.method.dmap import DisturbanceMap
+        self.feed_forward: MapFeedForward | None = None
         self.dmap = DisturbanceMap()
         self.clock = VehicleClock(session, telemetry, link_timeout_s=mission.safety.link_timeout_s,
                                   kick=self._kick)
@@ -414,7 +416,8 @@ class FlightRunner:
     # -- flying --------------------------------------------------------------------------------
     def _tick_fly(self, s: TickSample) -> None:
         t = (s.time_ms - self.t0_ms) / 1000.0
-        ref = self.reference.sample(t)
+        c = self.mission.controller
+        ref = self.reference.sample(t, c.acc_lead_s, c.vertical_acc_lead_s)
         if t >= self.reference.duration_s:
             self.stage = "touchdown"
             self.stage_start_ms = s.time_ms
@@ -430,7 +433,7 @@ class FlightRunner:
             self.force_est.reset((0.0, 0.0, 0.0))  # lift-off: forget the ground's normal force
         self.airborne = airborne
         accel = s.accel_frd_m_s2
-        fd = self.force_est.update(accel, s.q_wxyz, self.motor.thrust_n)
+        fd = self.force_est.update(accel, s.q_wxyz, self.motor.thrust_n, s.vel_ned_m_s)
         return fd, self.force_est.raw
 
     def _control(self, s: TickSample, t: float, ref: ReferenceSample, phase: str) -> None:
@@ -450,9 +453,11 @@ class FlightRunner:
                 if self.return_est is None:
                     self.return_est = estimation.ReturnForceEstimator(
                         self.mission.estimator.residual_cutoff_hz, TICK_S, initial_estimate_ned_n=fd_est)
-                query_ned_m = np.asarray(s.pos_ned_m) + self.reference.predict_offset(t, self.mission.map.lookahead_s)
-                mp = self.mission.map
-                hit = self.dmap.query(query_ned_m, lookup=mp.lookup, k=mp.k, max_distance_m=mp.max_distance_m)
+                if self.feed_forward is None:
+                    mp = self.mission.map
+                    self.feed_forward = MapFeedForward(self.dmap, mp.lookup, mp.k, mp.max_distance_m,
+                                                       mp.lookahead_s, mp.vertical_lookahead_s)
+                hit = self.feed_forward.lookup_at(t, s.pos_ned_m, self.reference)
                 fd_ff = None if hit is None else hit.force_ned_n
                 fd_used = self.return_est.update(fd_raw, fd_ff)
             else:  # oracle
@@ -471,8 +476,7 @@ class FlightRunner:
         elif phase == "hold" and self._map_meta.get("complete") is False and len(self.dmap):
             self._map_meta["complete"] = True
             self._save_map()
-            mp = self.mission.map
-            self.dmap.query(self.reference.b_ned_m, lookup=mp.lookup, k=mp.k, max_distance_m=mp.max_distance_m)
+            self.dmap.build_index()  # now, not in the return's first tick
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self._log(s, t, ref, phase, fd_est, fd_ff, tau)
@@ -873,9 +877,15 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
         "lockstep": bool(options.sitl and options.lockstep),
         "route_ned_m": [list(p) for p in mission.route.points_ned_m],
         "map": {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
-                "lookahead_s": mission.map.lookahead_s,
+                "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s,
+        "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
+                      "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
+                      "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
                 "samples": len(runner.dmap) if runner is not None else 0},
         "lookahead_s": mission.map.lookahead_s,
+        "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
+                      "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
+                      "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
         "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n},
         "ticks": runner.ticks if runner is not None else 0,
         "vehicle_time_s": runner.vehicle_time_s if runner is not None else 0.0,

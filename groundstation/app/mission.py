@@ -7,8 +7,11 @@ estimator and map defaults are those of the method package (``groundstation.meth
 mission that leaves them out flies what docs/control.md derives.
 
 Beyond DESIGN's keys: ``vehicle.motor_time_constant_s`` (the motor lag the force estimate
-assumes), ``estimator.residual_cutoff_hz`` (eq. 10's residual filter) and ``signing_key_file``
-(MAVLink 2 signing, relative paths are relative to the mission file).
+assumes), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
+acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residual filter),
+``estimator.bias_cutoff_hz`` (accelerometer-bias estimate; null turns it off),
+``map.vertical_lookahead_s`` (look-ahead of the vertical force) and ``signing_key_file`` (MAVLink 2
+signing; a relative path is relative to the mission file).
 """
 
 from __future__ import annotations
@@ -111,6 +114,8 @@ class ControllerSpec:
     max_tilt_deg: float
     min_thrust_n: float
     max_thrust_n: float
+    acc_lead_s: float = control.DEFAULT_ACC_LEAD_S  # reference acceleration taken this far ahead
+    vertical_acc_lead_s: float = control.DEFAULT_VERTICAL_ACC_LEAD_S
 
 
 @dataclass(frozen=True)
@@ -118,6 +123,7 @@ class EstimatorSpec:
     force_cutoff_hz: float = estimation.DEFAULT_FORCE_CUTOFF_HZ
     torque_cutoff_hz: float = estimation.DEFAULT_TORQUE_CUTOFF_HZ
     residual_cutoff_hz: float = estimation.DEFAULT_RESIDUAL_CUTOFF_HZ
+    bias_cutoff_hz: float | None = estimation.DEFAULT_BIAS_CUTOFF_HZ  # accelerometer bias; None: off
 
 
 @dataclass(frozen=True)
@@ -128,6 +134,7 @@ class MapSpec:
     k: int = dmap.DEFAULT_K
     max_distance_m: float = dmap.DEFAULT_MAX_DISTANCE_M
     lookahead_s: float = dmap.DEFAULT_LOOKAHEAD_S
+    vertical_lookahead_s: float = dmap.DEFAULT_VERTICAL_LOOKAHEAD_S
 
 
 @dataclass(frozen=True)
@@ -379,29 +386,33 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
     controller = _load_controller(c, c.mapping(data.get("controller"), "controller"), vehicle)
 
     e = c.mapping(data.get("estimator"), "estimator")
-    c.only(e, "estimator", ("force_cutoff_hz", "torque_cutoff_hz", "residual_cutoff_hz"))
+    c.only(e, "estimator", ("force_cutoff_hz", "torque_cutoff_hz", "residual_cutoff_hz", "bias_cutoff_hz"))
+    bias = e.get("bias_cutoff_hz", estimation.DEFAULT_BIAS_CUTOFF_HZ)
     estimator = EstimatorSpec(
         force_cutoff_hz=c.number(e.get("force_cutoff_hz", estimation.DEFAULT_FORCE_CUTOFF_HZ),
                                  "estimator.force_cutoff_hz", gt=0.0),
         torque_cutoff_hz=c.number(e.get("torque_cutoff_hz", estimation.DEFAULT_TORQUE_CUTOFF_HZ),
                                   "estimator.torque_cutoff_hz", gt=0.0),
         residual_cutoff_hz=c.number(e.get("residual_cutoff_hz", estimation.DEFAULT_RESIDUAL_CUTOFF_HZ),
-                                    "estimator.residual_cutoff_hz", gt=0.0))
+                                    "estimator.residual_cutoff_hz", gt=0.0),
+        bias_cutoff_hz=None if bias is None else c.number(bias, "estimator.bias_cutoff_hz", gt=0.0))
     nyquist = 0.5 / estimation.DEFAULT_DT_S
-    for k in ("force_cutoff_hz", "torque_cutoff_hz", "residual_cutoff_hz"):
-        if getattr(estimator, k) >= nyquist:
+    for k in ("force_cutoff_hz", "torque_cutoff_hz", "residual_cutoff_hz", "bias_cutoff_hz"):
+        if getattr(estimator, k) is not None and getattr(estimator, k) >= nyquist:
             raise c.fail(f"estimator.{k}", f"must be below the 50 Hz loop's Nyquist frequency {nyquist:g} Hz, "
                                            f"got {getattr(estimator, k):g}")
 
     map_defaults = _map_defaults()
     m = c.mapping(data.get("map"), "map")
-    c.only(m, "map", ("lookup", "k", "max_distance_m", "lookahead_s"))
+    c.only(m, "map", ("lookup", "k", "max_distance_m", "lookahead_s", "vertical_lookahead_s"))
     map_spec = MapSpec(lookup=c.choice(m.get("lookup", map_defaults.lookup), "map.lookup", LOOKUPS),
                        k=c.integer(m.get("k", map_defaults.k), "map.k", ge=1),
                        max_distance_m=c.number(m.get("max_distance_m", map_defaults.max_distance_m),
                                                "map.max_distance_m", gt=0.0),
                        lookahead_s=c.number(m.get("lookahead_s", map_defaults.lookahead_s), "map.lookahead_s",
-                                            ge=0.0, le=5.0))
+                                            ge=0.0, le=5.0),
+                       vertical_lookahead_s=c.number(m.get("vertical_lookahead_s", map_defaults.vertical_lookahead_s),
+                                                     "map.vertical_lookahead_s", ge=0.0, le=5.0))
 
     sf = c.mapping(data.get("safety"), "safety")
     c.only(sf, "safety", ("geofence_min_ned_m", "geofence_max_ned_m", "max_tracking_error_m", "link_timeout_s"))
@@ -442,12 +453,12 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
 
 def _map_defaults() -> MapSpec:
     """Lookup defaults of the disturbance-map module."""
-    return MapSpec(lookup=dmap.DEFAULT_LOOKUP, k=dmap.DEFAULT_K, max_distance_m=dmap.DEFAULT_MAX_DISTANCE_M,
-                   lookahead_s=dmap.DEFAULT_LOOKAHEAD_S)
+    return MapSpec()
 
 
 def _load_controller(c: _Checker, data: dict, vehicle: VehicleSpec) -> ControllerSpec:
-    c.only(data, "controller", ("kp", "kd", "max_tilt_deg", "min_thrust_n", "max_thrust_n"))
+    c.only(data, "controller", ("kp", "kd", "max_tilt_deg", "min_thrust_n", "max_thrust_n", "acc_lead_s",
+                                "vertical_acc_lead_s"))
     kp = c.vec3(data.get("kp", list(control.DEFAULT_KP_S2)), "controller.kp", nonnegative=True)
     kd = c.vec3(data.get("kd", list(control.DEFAULT_KD_S)), "controller.kd", nonnegative=True)
     tilt = c.number(data.get("max_tilt_deg", control.DEFAULT_MAX_TILT_DEG), "controller.max_tilt_deg",
@@ -461,7 +472,11 @@ def _load_controller(c: _Checker, data: dict, vehicle: VehicleSpec) -> Controlle
         raise c.fail("controller.max_thrust_n", f"must exceed the weight {hover_n:.3g} N to hover, got {hi:g}")
     if lo >= hover_n:
         raise c.fail("controller.min_thrust_n", f"must be below the weight {hover_n:.3g} N to descend, got {lo:g}")
-    return ControllerSpec(kp_s2=kp, kd_s=kd, max_tilt_deg=tilt, min_thrust_n=lo, max_thrust_n=hi)
+    lead = c.number(data.get("acc_lead_s", control.DEFAULT_ACC_LEAD_S), "controller.acc_lead_s", ge=0.0, lt=1.0)
+    lead_v = c.number(data.get("vertical_acc_lead_s", control.DEFAULT_VERTICAL_ACC_LEAD_S),
+                      "controller.vertical_acc_lead_s", ge=0.0, lt=1.0)
+    return ControllerSpec(kp_s2=kp, kd_s=kd, max_tilt_deg=tilt, min_thrust_n=lo, max_thrust_n=hi, acc_lead_s=lead,
+                          vertical_acc_lead_s=lead_v)
 
 
 def controller_gains(mission: Mission) -> control.ControllerGains:
