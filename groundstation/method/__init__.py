@@ -6,6 +6,9 @@ constants re-exported here; docs/control.md derives each one.
 """
 
 from groundstation.method.control import (
+    DEFAULT_ACC_LEAD_S,
+    DEFAULT_INNER_LOOP,
+    DEFAULT_VERTICAL_ACC_LEAD_S,
     DEFAULT_KD_S,
     DEFAULT_KP_S2,
     DEFAULT_MAX_THRUST_FRACTION,
@@ -28,11 +31,13 @@ from groundstation.method.dmap import (
     MapSample,
 )
 from groundstation.method.estimation import (
+    DEFAULT_BIAS_CUTOFF_HZ,
     DEFAULT_DT_S,
     DEFAULT_FORCE_CUTOFF_HZ,
     DEFAULT_MOTOR_TIME_CONSTANT_S,
     DEFAULT_RESIDUAL_CUTOFF_HZ,
     DEFAULT_TORQUE_CUTOFF_HZ,
+    AccelBiasEstimator,
     ForceEstimator,
     LowPassFilter,
     MotorThrustModel,
@@ -47,6 +52,8 @@ from groundstation.method.reference import (
 )
 
 __all__ = [
+    "DEFAULT_ACC_LEAD_S", "DEFAULT_INNER_LOOP", "DEFAULT_VERTICAL_ACC_LEAD_S", "DEFAULT_BIAS_CUTOFF_HZ",
+    "AccelBiasEstimator",
     "DEFAULT_KD_S", "DEFAULT_KP_S2", "DEFAULT_MAX_THRUST_FRACTION", "DEFAULT_MAX_TILT_DEG",
     "DEFAULT_MIN_THRUST_FRACTION", "AttitudeCommand", "ControllerGains", "PositionController",
     "DEFAULT_DT_S", "DEFAULT_FORCE_CUTOFF_HZ", "DEFAULT_MOTOR_TIME_CONSTANT_S",
