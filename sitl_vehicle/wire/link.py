@@ -257,10 +257,6 @@ class Link:
         (self._tail if last else self._frames).append(frame)
         self.tx_messages += 1
 
-    @property
-    def pending(self) -> int:
-        return len(self._frames) + len(self._tail)
-
     def flush(self) -> None:
         """Send the queued frames to the peer, packed into datagrams of at most
         DATAGRAM_LIMIT_BYTES, in queue order with the ``last`` frames at the end."""

@@ -77,8 +77,6 @@ class Tally:
     rejected: Counter = field(default_factory=Counter)   # reason kind -> count
     ignored: Counter = field(default_factory=Counter)    # messages not for us / not handled
     handler_errors: int = 0
-    setpoints: int = 0
-    commands: int = 0
     sim_step_s: float = 0.0      # wall time spent in Simulator.step
     wire_step_s: float = 0.0     # wall time spent building/queuing streams after steps
     flush_s: float = 0.0         # wall time spent packing datagrams and sending
@@ -111,7 +109,8 @@ class VehicleServer:
         self.endpoints: list[Endpoint] = []
         for role, link in (("api", api), ("gcs", gcs)):
             if link is not None:
-                self.endpoints.append(Endpoint(role, link, st.StreamSchedule(role), WallTimer(1.0, now)))
+                hz = st.HEARTBEAT.api_hz if role == "api" else st.HEARTBEAT.gcs_hz
+                self.endpoints.append(Endpoint(role, link, st.StreamSchedule(role), WallTimer(1.0 / hz, now)))
         self.params = ParamTable(sim)
         self.last_setpoint: AttitudeSetpoint | None = None
         self.tally = Tally()
@@ -283,8 +282,8 @@ class VehicleServer:
                 ep.link.flush()
 
     # == output helpers ==========================================================================
-    def queue_statustext(self, severity: int, text: str, only: Endpoint | None = None) -> None:
-        """STATUSTEXT on every link (or ``only`` one); texts over 50 bytes go in chunks."""
+    def queue_statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT on every link; texts over 50 bytes go in chunks (id, chunk_seq)."""
         data = text.encode("ascii", errors="replace")
         chunks = [data[i:i + 50] for i in range(0, max(len(data), 1), 50)]
         if len(chunks) > 1:
@@ -292,7 +291,7 @@ class VehicleServer:
             msg_id = self._statustext_id
         else:
             msg_id = 0
-        for ep in self.endpoints if only is None else (only,):
+        for ep in self.endpoints:
             for seq, chunk in enumerate(chunks):
                 ep.link.send(ep.link.mav.statustext_encode(severity, chunk, msg_id, seq))
             if len(chunks) > 1 and len(chunks[-1]) == 50:   # terminate a chunked text exactly 50*k long
@@ -324,7 +323,6 @@ class VehicleServer:
             self._reject("wrong_target", f"setpoint for {msg.target_system}/{msg.target_component} ignored "
                                          f"(this is {sysid}/{ep.link.component_id})")
             return
-        self.tally.setpoints += 1
         mask = int(msg.type_mask)
         current_q = (1.0, 0.0, 0.0, 0.0)
         if mask & IGNORE_ATTITUDE and (self.last_setpoint is None or self.last_setpoint.q_wxyz is None):
@@ -358,7 +356,6 @@ class VehicleServer:
         if msg.target_component not in (0, ep.link.component_id):
             self.tally.ignored[f"COMMAND for component {msg.target_component}"] += 1
             return   # another component of this system would answer
-        self.tally.commands += 1
         handler = self._commands.get(msg.command)
         extra: list = []
         if handler is None:
@@ -413,7 +410,8 @@ class VehicleServer:
         if interval < -1:
             return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} us (-1, 0 or > 0)", []
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            period = {-1: 0.0, 0: 1.0}.get(interval, interval / 1e6)
+            default_hz = st.HEARTBEAT.api_hz if ep.role == "api" else st.HEARTBEAT.gcs_hz
+            period = {-1: 0.0, 0: 1.0 / default_hz}.get(interval, interval / 1e6)
             ep.heartbeat.set_period(period)
             return M.MAV_RESULT_ACCEPTED, None, []
         if ep.schedule.set_interval(msg_id, interval, self.t_us):
