@@ -31,6 +31,9 @@ DATAGRAM_LIMIT_BYTES = 1400
 #: MAVLink 2 signing timestamps count 10 microseconds since 2015-01-01 00:00 UTC.
 SIGNING_EPOCH_UNIX_S = 1420070400
 
+#: Datagrams read per ``receive`` call at most: a flooding sender cannot starve the steps.
+RECEIVE_BATCH_DATAGRAMS = 256
+
 #: Messages accepted unsigned when signing is on: they carry no command and no setpoint.
 UNSIGNED_ALLOWED_MSG_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
 
@@ -167,10 +170,11 @@ class Link:
 
         Each datagram is parsed on its own (a truncated frame at its end is dropped, never
         joined with the next datagram). Bad data is counted in ``rx_bad``, not returned.
-        The sender of the latest datagram that held a valid message becomes the peer.
+        The sender of the latest datagram that held a valid message (with signing: a validly
+        signed one) becomes the peer. At most RECEIVE_BATCH_DATAGRAMS are read per call.
         """
         out: list[mavlink.MAVLink_message] = []
-        while True:
+        for _ in range(RECEIVE_BATCH_DATAGRAMS):
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -182,9 +186,11 @@ class Link:
             self.rx_datagrams += 1
             if self._parse_datagram(data, out):
                 self.peer = addr
+        return out
 
     def _parse_datagram(self, data: bytes, out: list) -> bool:
-        """Parse one datagram into ``out``; True if it held a valid message.
+        """Parse one datagram into ``out``; True if it held a valid message (signed, when
+        signing is on: an unsigned HEARTBEAT must not redirect the telemetry).
 
         A frame that runs past the end of the datagram (truncated, or a stray start byte
         whose length field claims more bytes than follow) is dropped and parsing resumes at
@@ -207,7 +213,7 @@ class Link:
                     if getattr(m, "reason", "") != "Invalid signature":
                         self.rx_bad += 1
                     continue
-                good = True
+                good = good or not self.signed or m.get_signed()
                 self.rx_messages += 1
                 out.append(m)
             left = mav.buf_len()

@@ -138,3 +138,29 @@ def test_signing_drops_unsigned_and_wrongly_signed_but_accepts_heartbeat(client)
     wrong.close()
     good.close()
     link.close()
+
+
+def test_with_signing_an_unsigned_heartbeat_does_not_redirect_the_telemetry(client):
+    link = Link("api", LinkUrl("udpin", "127.0.0.1", 0), signing_key=KEY)
+    addr = link.local_address
+    good = Client(signing_key=KEY)
+    good.send(good.mav.heartbeat_encode(6, 8, 0, 0, 4), addr)
+    assert _wait_messages(link, 1)
+    assert link.peer == ("127.0.0.1", good.port)
+    client.send(client.mav.heartbeat_encode(6, 8, 0, 0, 4), addr)   # unsigned, accepted as input
+    assert _wait_messages(link, 1)
+    assert link.peer == ("127.0.0.1", good.port)
+    good.close()
+    link.close()
+
+
+def test_one_receive_call_reads_a_bounded_batch(client):
+    from sitl_vehicle.wire.link import RECEIVE_BATCH_DATAGRAMS
+    link = Link("api", LinkUrl("udpin", "127.0.0.1", 0))
+    hb = client.mav.heartbeat_encode(6, 8, 0, 0, 4)
+    for _ in range(RECEIVE_BATCH_DATAGRAMS + 10):
+        client.send(hb, link.local_address)
+    first = link.receive()
+    rest = _wait_messages(link, 10)
+    assert len(first) == RECEIVE_BATCH_DATAGRAMS and len(rest) == 10
+    link.close()
