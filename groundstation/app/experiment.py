@@ -510,57 +510,63 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
 def _mm(stats: Mapping | None) -> str:
     if not stats or stats.get("mean") is None:
         return "-"
-    return f"{stats['mean'] * 1000:.1f} ± {stats['std'] * 1000:.1f}"
+    return f"{stats['mean'] * 1000:.1f}±{stats['std'] * 1000:.1f}"
 
 
-def _pct(x: float | None) -> str:
+def _change(reduction: float | None) -> str:
+    """A reduction as the change of the mean: 43.2 -> '-43 %' (lower), -10 -> '+10 %' (higher)."""
+    return "-" if reduction is None else f"{-reduction:+.0f} %"
+
+
+def _words(reduction: float | None) -> str:
     """A reduction as words: 43.2 -> '43 % lower', -10 -> '10 % higher'."""
-    if x is None:
+    if reduction is None:
         return "-"
-    return f"{abs(x):.0f} % {'lower' if x >= 0 else 'higher'}"
+    return f"{abs(reduction):.0f} % {'lower' if reduction >= 0 else 'higher'}"
 
 
 def print_summary(data: Mapping, console) -> None:
     """The figures of experiment.json as rich tables (mm, mean ± sample std)."""
     from rich.table import Table
 
-    table = Table(title=f"{data['mission']} in {data['world']}: {data['repeats']} repeat(s), position error RMSE, "
-                        "mm (mean ± std)", title_justify="left")
-    for col in ("variant", "return", "outbound", "return, wind", "outbound, wind", "return vs baseline",
-                "wind vs baseline"):
+    table = Table(title=f"{data['mission']} in {data['world']}, {data['repeats']} repeat(s): position error RMSE, "
+                        "mm, mean±std", title_justify="left",
+                  caption="wind: RMSE of the error's difference to the still-air twin; Δ: change of the mean "
+                          "against baseline", caption_justify="left")
+    for col in ("variant", "return", "outbound", "return wind", "outbound wind", "Δ return", "Δ wind"):
         table.add_column(col, justify="left" if col == "variant" else "right")
     all_red = data.get("reduction_pct_all", {})
     for variant, v in data["variants"].items():
         r = all_red.get(f"{variant}_vs_baseline", {})
+        base = variant == "baseline"
         table.add_row(variant, _mm(v["return_rmse_m"]), _mm(v["outbound_rmse_m"]), _mm(v["return_wind_rmse_m"]),
-                      _mm(v["outbound_wind_rmse_m"]), _pct(r.get("return_rmse_m")) if variant != "baseline" else "",
-                      _pct(r.get("return_wind_rmse_m")) if variant != "baseline" else "")
+                      _mm(v["outbound_wind_rmse_m"]), "" if base else _change(r.get("return_rmse_m")),
+                      "" if base else _change(r.get("return_wind_rmse_m")))
     console.print(table)
     red = data["reduction_pct"]
-    console.print(f"map against baseline: return RMSE {_pct(red['map_vs_baseline'])}, wind-induced part "
-                  f"{_pct(red['wind_map_vs_baseline'])}; oracle against baseline: return RMSE "
-                  f"{_pct(red['oracle_vs_baseline'])} (the paper: map 43 % lower in the jet, 14 % in the complex flow)",
-                  markup=False, highlight=False)
+    say = lambda text: console.print(text, markup=False, highlight=False)  # noqa: E731
+    say(f"map against baseline: return RMSE {_words(red['map_vs_baseline'])}, its wind-induced part "
+        f"{_words(red['wind_map_vs_baseline'])}; oracle against baseline: {_words(red['oracle_vs_baseline'])} "
+        "(the paper: map 43 % lower in the jet, 14 % in the complex flow)")
     chk = data.get("checks", {})
     if chk.get("map_return_wind_le_outbound_wind") is not None:
-        console.print(f"map's wind-induced return error {chk['map_return_wind_rmse_m'] * 1000:.1f} mm at "
-                      f"{data['speeds_m_s']['return']:g} m/s vs the outbound's {chk['outbound_wind_rmse_m'] * 1000:.1f} "
-                      f"mm at {data['speeds_m_s']['outbound']:g} m/s", markup=False, highlight=False)
+        say(f"map's wind-induced return error {chk['map_return_wind_rmse_m'] * 1000:.1f} mm at "
+            f"{data['speeds_m_s']['return']:g} m/s, the outbound's {chk['outbound_wind_rmse_m'] * 1000:.1f} mm at "
+            f"{data['speeds_m_s']['outbound']:g} m/s")
     slow = data.get("slow_comparison")
     if slow:
-        st = Table(title=f"slow leg ({slow['speed_m_s']:g} m/s return): the paper's first comparison, mm",
+        st = Table(title=f"the paper's first comparison: return at {slow['speed_m_s']:g} m/s, mm, mean±std",
                    title_justify="left")
-        for col in ("variant", "slow return", "slow return, wind"):
+        for col in ("variant", "slow return", "slow return wind"):
             st.add_column(col, justify="left" if col == "variant" else "right")
         for variant, v in slow["variants"].items():
             st.add_row(variant, _mm(v["return_rmse_m"]), _mm(v["return_wind_rmse_m"]))
         console.print(st)
         sr = slow["reduction_pct"]
-        console.print(f"baseline against pd on the slow leg: return RMSE {_pct(sr['baseline_vs_pd'])}, wind-induced "
-                      f"part {_pct(sr['wind_baseline_vs_pd'])}", markup=False, highlight=False)
+        say(f"baseline against pd on the slow leg: return RMSE {_words(sr['baseline_vs_pd'])}, its wind-induced "
+            f"part {_words(sr['wind_baseline_vs_pd'])}")
     if data.get("aborted_flights"):
-        console.print(f"aborted flights (left out of the figures): {', '.join(data['aborted_flights'])}",
-                      markup=False, highlight=False)
+        say(f"aborted flights (left out of the figures): {', '.join(data['aborted_flights'])}")
 
 
 # -- command line ------------------------------------------------------------------------------

@@ -254,12 +254,13 @@ def test_summary_table_prints_every_variant(fake_run):
     console = Console(record=True, width=160)
     experiment.print_summary(fake_run[0].data, console)
     text = console.export_text()
-    main_table = text.split("slow leg")[0]
+    main_table = text.split("first comparison")[0]
     rows = {line.split()[1]: line for line in main_table.splitlines() if line.startswith("│ ")}
     assert set(rows) == {"pd", "baseline", "map", "oracle"}
     # baseline's wind part, seeds 1 and 2: 22 and 24 mm -> 23.0 mean, std 2 / sqrt(2) = 1.4
-    assert "23.0 ± 1.4" in rows["baseline"]
-    assert "80 % lower" in rows["map"] and "50 % higher" in rows["pd"]
+    assert "23.0±1.4" in rows["baseline"]
+    assert "-80 %" in rows["map"] and "+50 %" in rows["pd"]
+    assert "its wind-induced part 80 % lower" in text
 
 
 def test_aborted_flight_is_left_out_and_reported(tmp_path):
