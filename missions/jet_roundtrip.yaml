@@ -8,7 +8,6 @@ autopilot: px4
 vehicle:                            # the paper's Table I airframe
   mass_kg: 0.154
   max_thrust_n: 4.6
-  motor_time_constant_s: 0.02       # the simulated vehicle's motors (sitl_vehicle parameters)
 sitl: {world: jet, seed: 1}
 takeoff_altitude_m: 1.0
 route:

@@ -3,7 +3,7 @@
 # hold. About 20 s of vehicle time instead of 40.
 name: short_jet
 autopilot: px4
-vehicle: {mass_kg: 0.154, max_thrust_n: 4.6, motor_time_constant_s: 0.02}
+vehicle: {mass_kg: 0.154, max_thrust_n: 4.6}
 sitl: {world: jet, seed: 1}
 takeoff_altitude_m: 1.0
 route:

@@ -79,9 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
         from groundstation.app import experiment as experiment_module
     except ImportError:
         experiment_module = None
-    if experiment_module is not None and hasattr(experiment_module, "configure_parser"):
+    run = getattr(experiment_module, "run", None) if experiment_module is not None else None
+    if run is not None and hasattr(experiment_module, "configure_parser"):
         experiment_module.configure_parser(exp)
-        exp.set_defaults(func=experiment_module.run)
+        exp.set_defaults(func=run)
     else:
         exp.add_argument("rest", nargs=argparse.REMAINDER)
         exp.set_defaults(func=lambda args: _error("gcs experiment", "not available in this installation",

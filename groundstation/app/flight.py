@@ -38,7 +38,7 @@ import datetime as _dt
 import math
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +94,12 @@ station loses at most a second of it; in real time that is every vehicle second,
 outbound ends and when the flight ends."""
 LINK_STATUS_EVERY_TICKS = 10
 """The link part of the status snapshot is rebuilt every this many ticks (5 Hz)."""
+AIRFRAME_PARAMS = ("VEH_MOT_TAU_S", "VEH_MASS_KG", "VEH_THR_MAX_N")
+"""Airframe constants a vehicle may publish as parameters (windback's SITL does; PX4 and ArduPilot do
+not): the motor time constant fills in a mission that leaves it out, mass and thrust are checked."""
+AIRFRAME_PARAMS_TIMEOUT_S = 0.5
+AIRFRAME_MISMATCH = 0.05
+"""A mission mass or maximum thrust more than 5 % from the vehicle's own figure is warned about."""
 FORCE_DISARM_MAGIC = 21196.0
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm (PX4, ArduPilot)."""
 WARN_TRACKING_FRACTION = 0.75
@@ -228,7 +234,9 @@ class FlightRunner:
         self.force_est = estimation.ForceEstimator(v.mass_kg, est.force_cutoff_hz, TICK_S,
                                                    bias_cutoff_hz=est.bias_cutoff_hz)
         self.torque_filter = estimation.TorqueFilter(est.torque_cutoff_hz, TICK_S)
-        self.motor = estimation.MotorThrustModel(v.motor_time_constant_s, TICK_S, 0.0)
+        self.motor_time_constant_s = (v.motor_time_constant_s if v.motor_time_constant_s is not None
+                                      else estimation.DEFAULT_MOTOR_TIME_CONSTANT_S)
+        self.motor = estimation.MotorThrustModel(self.motor_time_constant_s, TICK_S, 0.0)
         self.return_est: estimation.ReturnForceEstimator | None = None
         self.feed_forward: MapFeedForward | None = None
         self.dmap = DisturbanceMap()
@@ -684,7 +692,6 @@ class FlightRunner:
     def final_status(self) -> FlightStatus:
         base = self.status or FlightStatus(mission=self.mission.name, return_mode=self.mode)
         legs = self._legs
-        from dataclasses import replace
         return replace(base, phase="aborted" if self.aborted else "done", abort_reason=self.abort_reason,
                        leg_rmse_m={k: math.sqrt(v.sum_sq / v.n) for k, v in legs.items() if v.n},
                        leg_max_error_m={k: v.max for k, v in legs.items() if v.n}, warnings=tuple(self.warnings))
@@ -745,10 +752,16 @@ def _connect_and_prepare(session: Session, telemetry: Telemetry, mission: Missio
                             f"{result_name(pending.result)}")
     for change in prepare_params(session, profile):
         say(f"parameter {change}")
+    airframe = session.read_params(AIRFRAME_PARAMS, AIRFRAME_PARAMS_TIMEOUT_S)
+    v = mission.vehicle
+    for name, ours, what in (("VEH_MASS_KG", v.mass_kg, "vehicle.mass_kg"),
+                             ("VEH_THR_MAX_N", v.max_thrust_n, "vehicle.max_thrust_n")):
+        if name in airframe and abs(airframe[name] - ours) > AIRFRAME_MISMATCH * ours:
+            warnings.append(f"the mission's {what} is {ours:g} but the vehicle reports {name} = {airframe[name]:g}")
     w = hover_thrust_warning(session, profile, mission.vehicle.mass_kg, mission.vehicle.max_thrust_n)
     if w:
         warnings.append(w)
-    return warnings
+    return warnings, airframe
 
 
 def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
@@ -807,7 +820,10 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         timeout_s = options.heartbeat_timeout_s or (SITL_HEARTBEAT_TIMEOUT_S if options.sitl else HEARTBEAT_TIMEOUT_S)
         say(f"waiting for a vehicle on {url} ...")
         try:
-            warnings = _connect_and_prepare(session, telemetry, mission, profile, url, timeout_s, sitl, say)
+            warnings, airframe = _connect_and_prepare(session, telemetry, mission, profile, url, timeout_s, sitl, say)
+            if mission.vehicle.motor_time_constant_s is None and "VEH_MOT_TAU_S" in airframe:
+                mission = replace(mission, vehicle=replace(mission.vehicle,
+                                                           motor_time_constant_s=airframe["VEH_MOT_TAU_S"]))
         except (CommandError, ParamError) as exc:
             raise _SetupRefused(str(exc)) from None
         runner = FlightRunner(mission, session, telemetry, profile, run_dir, _fallback_display(), say,
@@ -886,7 +902,8 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
                       "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
-        "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n},
+        "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n,
+                    "motor_time_constant_s": runner.motor_time_constant_s if runner is not None else None},
         "ticks": runner.ticks if runner is not None else 0,
         "vehicle_time_s": runner.vehicle_time_s if runner is not None else 0.0,
         "wall_time_s": runner.wall_time_s if runner is not None else time.monotonic() - wall_start,

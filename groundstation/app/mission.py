@@ -7,7 +7,8 @@ estimator and map defaults are those of the method package (``groundstation.meth
 mission that leaves them out flies what docs/control.md derives.
 
 Beyond DESIGN's keys: ``vehicle.motor_time_constant_s`` (the motor lag the force estimate
-assumes), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
+assumes; left out, the vehicle's VEH_MOT_TAU_S parameter when it has one, else the method's
+default), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
 acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residual filter),
 ``estimator.bias_cutoff_hz`` (accelerometer-bias estimate; null turns it off),
 ``map.vertical_lookahead_s`` (look-ahead of the vertical force) and ``signing_key_file`` (MAVLink 2
@@ -64,7 +65,7 @@ class VehicleSpec:
 
     mass_kg: float = DEFAULT_MASS_KG
     max_thrust_n: float = DEFAULT_MAX_THRUST_N  # normalized thrust = thrust_n / max_thrust_n
-    motor_time_constant_s: float = estimation.DEFAULT_MOTOR_TIME_CONSTANT_S
+    motor_time_constant_s: float | None = None  # None: the vehicle's VEH_MOT_TAU_S, else the method's default
 
 
 @dataclass(frozen=True)
@@ -330,8 +331,8 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
     vehicle = VehicleSpec(
         mass_kg=c.number(v.get("mass_kg", DEFAULT_MASS_KG), "vehicle.mass_kg", gt=0.0),
         max_thrust_n=c.number(v.get("max_thrust_n", DEFAULT_MAX_THRUST_N), "vehicle.max_thrust_n", gt=0.0),
-        motor_time_constant_s=c.number(v.get("motor_time_constant_s", estimation.DEFAULT_MOTOR_TIME_CONSTANT_S),
-                                       "vehicle.motor_time_constant_s", ge=0.0, lt=1.0))
+        motor_time_constant_s=None if v.get("motor_time_constant_s") is None else c.number(
+            v["motor_time_constant_s"], "vehicle.motor_time_constant_s", ge=0.0, lt=1.0))
     hover_n = vehicle.mass_kg * GRAVITY_M_S2
     if vehicle.max_thrust_n <= hover_n:
         raise c.fail("vehicle.max_thrust_n", f"must exceed the weight mass_kg * {GRAVITY_M_S2} = {hover_n:.3g} N "

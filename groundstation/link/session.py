@@ -374,6 +374,16 @@ class Session:
                 return float(self._params[name])
         raise ParamError(f"parameter {name}: no PARAM_VALUE after {retries + 1} request(s)")
 
+    def read_params(self, names: tuple[str, ...] | list[str], timeout_s: float = 0.5) -> dict[str, float]:
+        """Ask for several parameters at once; returns those answered within ``timeout_s`` (no error
+        for the others: for optional parameters, e.g. a simulator's airframe constants)."""
+        for name in names:
+            self._params.pop(name, None)
+            self.connection.send(self.mav.param_request_read_encode(
+                self.vehicle.system_id, self.vehicle.component_id, name.encode("ascii"), -1))
+        self.wait_until(lambda: all(n in self._params for n in names), timeout_s)
+        return {n: float(self._params[n]) for n in names if n in self._params}
+
     def set_param(self, name: str, value: float, param_type: int = mavlink2.MAV_PARAM_TYPE_REAL32,
                   timeout_s: float = PARAM_TIMEOUT_S, retries: int = PARAM_RETRIES, tolerance: float = 1e-6) -> float:
         """Write one parameter (PARAM_SET, confirmed by the PARAM_VALUE echo); returns the vehicle's value.

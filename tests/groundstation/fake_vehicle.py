@@ -78,7 +78,10 @@ class FakeVehicle:
             self.commands.append((m.command, (m.param1, m.param2, m.param3)))
             self.on_command(m)
         elif t == "PARAM_REQUEST_READ":
-            pass
+            params = {"VEH_MASS_KG": self.mass_kg, "VEH_THR_MAX_N": self.max_thrust_n, "VEH_MOT_TAU_S": 0.0}
+            if m.param_id in params:
+                self.conn.send(self.conn.mav.param_value_encode(m.param_id.encode(), params[m.param_id],
+                                                                mavlink2.MAV_PARAM_TYPE_REAL32, len(params), 0))
 
     def ack(self, command, result) -> None:
         self.conn.send(self.conn.mav.command_ack_encode(command, result, 0, 0, 255, 190))

@@ -197,3 +197,13 @@ def test_no_heartbeat_exits_3(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3
     assert f"no heartbeat from a vehicle on udpin:127.0.0.1:{port} within 0.3 s" in err
+
+
+def test_airframe_parameters_fill_in_and_check_the_mission(tmp_path):
+    m = mission(**{"vehicle.motor_time_constant_s": None, "vehicle.max_thrust_n": 5.0})
+    result, _ = run(tmp_path, m)
+    report = result.report
+    assert report["vehicle"]["motor_time_constant_s"] == 0.0  # the fake's VEH_MOT_TAU_S, the mission left it out
+    # 5.0 N against the fake's VEH_THR_MAX_N 4.6: 8.7 % off, beyond the 5 % tolerance
+    assert any("vehicle.max_thrust_n is 5 but the vehicle reports VEH_THR_MAX_N = 4.6" in w for w in report["warnings"])
+    assert not any("mass_kg" in w for w in report["warnings"])
