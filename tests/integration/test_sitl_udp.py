@@ -269,23 +269,16 @@ def test_signed_vehicle_ignores_unsigned_setpoints(vehicle_factory, tmp_path):
     assert any("unsigned_or_bad_signature 1" in line for line in v.lines)
 
 
-def test_invalid_inputs_exit_2_naming_the_problem(tmp_path):
+def test_invalid_world_or_params_file_exits_2_naming_the_key(tmp_path):
     bad_world = tmp_path / "bad.yaml"
     bad_world.write_text("air_density_kg_m3: 1.2\nwind:\n  - type: uniform\n    velocity_ned_m_ss: [1, 0, 0]\n")
-    cases = [
-        (["--world", str(bad_world)], "velocity_ned_m_ss"),
-        (["--world", "no_such_world"], "no_such_world"),
-        (["--params", str(tmp_path / "missing.yaml")], "missing.yaml"),
-        (["--spawn", "1"], "--spawn"),
-        (["--home", "91,0,0"], "latitude"),
-        (["--api-url", "tcp:1.2.3.4:5"], "scheme"),
-        (["--signing-key-file", str(tmp_path / "nokey")], "signing key"),
-        (["--seed", "x"], "--seed"),
-    ]
-    for args, word in cases:
+    bad_params = tmp_path / "params.yaml"
+    bad_params.write_text("mass_kgg: {value: 0.154, unit: kg, source: test}\n")
+    for args, word in ((["--world", str(bad_world)], "velocity_ned_m_ss"),
+                       (["--params", str(bad_params)], "mass_kgg")):
         r = subprocess.run(SITL + ["--gcs-url", "none", *args], capture_output=True, text=True, timeout=30)
         assert r.returncode == 2, (args, r.stdout, r.stderr)
-        assert word in r.stderr, (args, r.stderr)
+        assert word in r.stderr and "Traceback" not in r.stderr, (args, r.stderr)
 
 
 def test_losing_setpoints_in_real_time_lands_and_disarms(vehicle_factory):

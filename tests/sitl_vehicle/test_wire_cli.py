@@ -1,0 +1,58 @@
+"""The sitl command line: value parsing and exit 2 on bad input (in-process, before any socket)."""
+
+from __future__ import annotations
+
+import pytest
+
+from sitl_vehicle.wire.cli import main, parse_home, parse_spawn, read_signing_key
+from sitl_vehicle.wire.errors import CliValueError, SigningKeyError
+
+
+def test_spawn_and_home_parse_and_name_the_option():
+    assert parse_spawn("1,-2") == (1.0, -2.0, 0.0)
+    assert parse_spawn("1,-2,-0.5") == (1.0, -2.0, -0.5)
+    home = parse_home("47.397742,8.545594,488")
+    assert (home.lat_deg, home.lon_deg, home.alt_m) == (47.397742, 8.545594, 488.0)
+    for text in ("1", "1,2,3,4", "a,b", "nan,0"):
+        with pytest.raises(CliValueError, match="--spawn"):
+            parse_spawn(text)
+    with pytest.raises(CliValueError, match="latitude"):
+        parse_home("91,0,0")
+    with pytest.raises(CliValueError, match="longitude"):
+        parse_home("0,181,0")
+
+
+def test_signing_key_file_raw_or_hex(tmp_path):
+    key = bytes(range(32))
+    raw = tmp_path / "raw.key"
+    raw.write_bytes(key)
+    hexed = tmp_path / "hex.key"
+    hexed.write_text(key.hex().upper() + "\n")
+    assert read_signing_key(str(raw)) == key
+    assert read_signing_key(str(hexed)) == key
+    short = tmp_path / "short.key"
+    short.write_text("abcd")
+    for path in (short, tmp_path / "missing.key"):
+        with pytest.raises(SigningKeyError, match="signing key"):
+            read_signing_key(str(path))
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--world", "no_such_world"], "no_such_world"),
+    (["--spawn", "1"], "--spawn"),
+    (["--home", "91,0,0"], "latitude"),
+    (["--api-url", "tcp:1.2.3.4:5"], "scheme"),
+    (["--gcs-url", "udpout:127.0.0.1:0"], "outside"),
+    (["--signing-key-file", "/nonexistent/key"], "signing key"),
+    (["--seed", "-1"], "--seed"),
+])
+def test_bad_values_exit_2_with_a_message_naming_them(args, word, capsys):
+    assert main(args) == 2
+    assert word in capsys.readouterr().err
+
+
+def test_malformed_options_exit_2_from_argparse(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--seed", "x"])
+    assert exc.value.code == 2
+    assert "--seed" in capsys.readouterr().err
