@@ -365,7 +365,12 @@ class VehicleServer:
             result, reason, extra = handler(ep, params)
         for out in extra:
             out()
-        ep.link.send(ep.link.mav.command_ack_encode(msg.command, result, 0, 0,
+        self._ack(ep, msg, msg.command, result, reason)
+
+    def _ack(self, ep: Endpoint, msg: Any, command: int, result: int, reason: str | None) -> None:
+        """COMMAND_ACK to the sender of ``msg``, then the simulator's announcements, and the
+        refusal reason as a STATUSTEXT unless the simulator announced it already."""
+        ep.link.send(ep.link.mav.command_ack_encode(command, result, 0, 0,
                                                     msg.get_srcSystem(), msg.get_srcComponent()))
         announced = self._emit_sim_texts()
         if reason and result != M.MAV_RESULT_ACCEPTED and reason not in announced:
@@ -486,11 +491,7 @@ class VehicleServer:
         else:
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF
             result, reason, _ = self._set_mode(main, sub)
-        ep.link.send(ep.link.mav.command_ack_encode(M.MAV_CMD_DO_SET_MODE, result, 0, 0,
-                                                    msg.get_srcSystem(), msg.get_srcComponent()))
-        announced = self._emit_sim_texts()
-        if reason and result != M.MAV_RESULT_ACCEPTED and reason not in announced:
-            self.queue_statustext(M.MAV_SEVERITY_WARNING, reason)
+        self._ack(ep, msg, M.MAV_CMD_DO_SET_MODE, result, reason)
 
     # == parameters ==============================================================================
     def _on_param_request_list(self, ep: Endpoint, msg: Any) -> None:

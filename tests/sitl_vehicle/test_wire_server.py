@@ -294,3 +294,14 @@ def test_real_time_steps_follow_a_scripted_clock():
         assert r.server.t_us == 500_000            # simulated time = elapsed wall time
     finally:
         r.close()
+
+
+def test_legacy_set_mode_is_answered_like_do_set_mode(rig):
+    c = rig.api_client
+    land = (4 << 16) | (6 << 24)
+    out = rig.to_api(c.mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, land))
+    assert [(a.command, a.result) for a in of_type(out, "COMMAND_ACK")] == [(176, M.MAV_RESULT_ACCEPTED)]
+    assert (rig.sim.state.main_mode, rig.sim.state.sub_mode) == (4, 6)
+    out = rig.to_api(c.mav.set_mode_encode(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 6 << 16))
+    assert of_type(out, "COMMAND_ACK")[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
+    assert "OFFBOARD refused" in of_type(out, "STATUSTEXT")[0].text
