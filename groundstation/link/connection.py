@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Protocol
 
 from pymavlink.dialects.v20 import all as mavlink2
+from pymavlink.generator.mavcrc import x25crc
 
 GCS_SYSTEM_ID = 255
 """Our MAVLink system id: 255, what QGroundControl and MAVProxy use for a ground station."""
@@ -48,6 +49,11 @@ SIGNING_EPOCH_UNIX_S = 1420070400
 _TLOG_STAMP = struct.Struct(">Q")
 
 URL_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
+
+
+FAST_DECODE_TYPES = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "DEBUG_VECT", "EXTENDED_SYS_STATE")
+"""The telemetry of every control tick (seven frames of a 20 ms bundle), decoded by ``FastDecoder``
+instead of pymavlink's generic decoder (a third of the cost; same fields, same checks)."""
 
 
 class LinkError(Exception):
@@ -264,6 +270,106 @@ class LinkStats:
         return self.packets_lost / total if total else 0.0
 
 
+class FrameHeader:
+    """The header fields the session reads (pymavlink's ``MAVLink_header`` names)."""
+
+    __slots__ = ("msgId", "seq", "srcSystem", "srcComponent", "mlen", "incompat_flags", "compat_flags")
+
+    def __init__(self, msg_id: int, seq: int, src_system: int, src_component: int, mlen: int):
+        self.msgId = msg_id
+        self.seq = seq
+        self.srcSystem = src_system
+        self.srcComponent = src_component
+        self.mlen = mlen
+        self.incompat_flags = 0
+        self.compat_flags = 0
+
+
+class FastMessage:
+    """A message decoded by ``FastDecoder``: pymavlink's field names as attributes, ``get_type()``,
+    ``get_msgbuf()``, ``get_signed()`` and ``_header`` (what the session and telemetry use)."""
+
+    def __init__(self, mtype: str, header: FrameHeader, msgbuf: bytes, fields: dict):
+        self.__dict__.update(fields)
+        self._type = mtype
+        self._header = header
+        self._msgbuf = msgbuf
+
+    def get_type(self) -> str:
+        return self._type
+
+    def get_msgbuf(self) -> bytes:
+        return self._msgbuf
+
+    def get_signed(self) -> bool:
+        return False
+
+    def get_srcSystem(self) -> int:
+        return self._header.srcSystem
+
+    def get_srcComponent(self) -> int:
+        return self._header.srcComponent
+
+    def get_seq(self) -> int:
+        return self._header.seq
+
+
+class FastDecoder:
+    """Decodes one message type from an unsigned MAVLink 2 frame with the dialect's own metadata.
+
+    Checks what pymavlink checks (length, CRC with the message's CRC_EXTRA), zero-pads a
+    truncated payload (MAVLink 2 drops trailing zeros), unpacks with the message class's
+    ``struct`` and names the fields as pymavlink does (arrays as lists, strings without their NULs,
+    as ``str``). ``decode`` returns None for a frame that fails a check.
+    """
+
+    __slots__ = ("mtype", "msg_id", "crc_extra", "size", "unpack", "plan")
+
+    def __init__(self, mtype: str):
+        cls = mavlink2.mavlink_map[getattr(mavlink2, f"MAVLINK_MSG_ID_{mtype}")]
+        self.mtype = mtype
+        self.msg_id = cls.id
+        self.crc_extra = cls.crc_extra
+        self.size = cls.unpacker.size
+        self.unpack = cls.unpacker.unpack
+        plan = []
+        for i, name in enumerate(cls.fieldnames):
+            order = cls.orders[i]
+            length = cls.lengths[order]
+            tip = sum(cls.lengths[:order])
+            plan.append((name, tip, length))
+        self.plan = tuple(plan)
+
+    def decode(self, frame: bytes, header: FrameHeader) -> FastMessage | None:
+        mlen = header.mlen
+        end = 10 + mlen
+        if len(frame) != end + 2:
+            return None
+        crc = x25crc(frame[1:end])
+        crc.accumulate(bytes((self.crc_extra,)))
+        if crc.crc != (frame[end] | (frame[end + 1] << 8)):
+            return None
+        payload = frame[10:end]
+        if mlen < self.size:
+            payload = payload + bytes(self.size - mlen)
+        elif mlen > self.size:
+            payload = payload[: self.size]
+        t = self.unpack(payload)
+        fields = {}
+        for name, tip, length in self.plan:
+            v = t[tip]
+            if length == 1 or isinstance(v, bytes):
+                if isinstance(v, bytes):
+                    v = v.rstrip(b"\x00").decode("ascii", "replace")
+                fields[name] = v
+            else:
+                fields[name] = list(t[tip:tip + length])
+        return FastMessage(self.mtype, header, frame, fields)
+
+
+_FAST_DECODERS = {d.msg_id: d for d in (FastDecoder(t) for t in FAST_DECODE_TYPES)}
+
+
 class Connection:
     """MAVLink 2 framing over a transport, with signing, the tlog and link statistics.
 
@@ -344,6 +450,8 @@ class Connection:
         """
         wanted = self.decode_ids
         mav = self.mav
+        # unsigned frames only, and only while no key is set (then pymavlink checks signatures)
+        fast_decoders = _FAST_DECODERS if mav.signing.secret_key is None else {}
         i, n = 0, len(data)
         while i < n:
             magic = data[i]
@@ -364,6 +472,18 @@ class Connection:
                 break
             frame = data[i:i + flen]
             i += flen
+            fast = fast_decoders.get(msg_id) if magic == 0xFD and not data[i - flen + 2] else None
+            if fast is not None and msg_id in wanted:
+                header = FrameHeader(msg_id, seq, sysid, compid, data[i - flen + 1])
+                m = fast.decode(frame, header)
+                if m is None:
+                    self.stats.bad_data += 1
+                    continue
+                self._count_seq(sysid, compid, seq)
+                if self._tlog is not None:
+                    self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
+                out.append(m)
+                continue
             if msg_id in wanted:
                 msgs = mav.parse_buffer(frame)
                 if msgs:

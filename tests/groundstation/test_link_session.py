@@ -431,3 +431,47 @@ def test_undecoded_types_are_counted_logged_and_not_delivered(tmp_path):
     while (m := log.recv_match()) is not None:
         logged.append(m.get_type())
     assert logged.count("ATTITUDE") == 2 and logged.count("ATTITUDE_QUATERNION") == 1
+
+
+FAST_SAMPLES = {
+    "LOCAL_POSITION_NED": lambda mav: mav.local_position_ned_encode(123456, 1.5, -2.25, -1.0, 0.1, -0.2, 0.0),
+    "ATTITUDE_QUATERNION": lambda mav: mav.attitude_quaternion_encode(99, 0.9, 0.1, -0.2, 0.3, 0.01, 0.02, 0.03,
+                                                                      [0.0, 0.0, 0.0, 0.0]),
+    "HIGHRES_IMU": lambda mav: mav.highres_imu_encode(2**40 + 7, 0.1, -0.2, -9.81, 0.01, 0.02, 0.03, 0.2, 0.0, 0.4,
+                                                      1013.25, 0.0, 488.0, 15.0, 0x1FFF, 0),
+    "DEBUG_VECT": lambda mav: mav.debug_vect_encode(b"TAU_D", 5000, 1e-3, -2e-3, 0.0),
+    "EXTENDED_SYS_STATE": lambda mav: mav.extended_sys_state_encode(0, mavlink2.MAV_LANDED_STATE_IN_AIR),
+}
+
+
+@pytest.mark.parametrize("mtype", sorted(FAST_SAMPLES))
+def test_fast_decoder_agrees_with_pymavlink(mtype):
+    gcs, vehicle = pair()
+    gcs.decode_ids = frozenset({getattr(mavlink2, f"MAVLINK_MSG_ID_{mtype}")})
+    msg = FAST_SAMPLES[mtype](vehicle.mav)
+    vehicle.send(msg)
+    frame = gcs.transport._inbox[0]
+    if mtype in ("ATTITUDE_QUATERNION", "HIGHRES_IMU"):
+        assert frame[1] < msg.unpacker.size  # trailing zeros left out (MAVLink 2): the decoder must pad
+    (fast,) = gcs.receive()
+    (ref,) = Connection(loopback_pair()[0]).mav.parse_buffer(frame)
+    assert type(fast).__name__ == "FastMessage" and fast.get_type() == ref.get_type() == mtype
+    for name in ref.fieldnames:
+        assert getattr(fast, name) == getattr(ref, name), name
+    assert (fast._header.srcSystem, fast._header.srcComponent, fast._header.seq) == (1, 1, 0)
+
+
+def test_fast_decoder_rejects_a_bad_crc_and_signed_links_use_pymavlink():
+    gcs, vehicle = pair()
+    gcs.decode_ids = frozenset({mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED})
+    vehicle.send(FAST_SAMPLES["LOCAL_POSITION_NED"](vehicle.mav))
+    frame = bytearray(gcs.transport._inbox.pop())
+    frame[12] ^= 0x01  # a payload bit flips
+    gcs.transport._inbox.append(bytes(frame))
+    assert gcs.receive() == [] and gcs.stats.bad_data == 1
+    signed, vehicle2 = pair(signing_key=KEY, accept_unsigned=False)
+    vehicle2.setup_signing(KEY)
+    signed.decode_ids = frozenset({mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED})
+    vehicle2.send(FAST_SAMPLES["LOCAL_POSITION_NED"](vehicle2.mav))
+    (m,) = signed.receive()
+    assert type(m).__name__ != "FastMessage" and m.get_signed()
