@@ -15,7 +15,9 @@ Streams and units (MAVLink common.xml):
 - DEBUG_VECT ``TAU_D``: onboard disturbance-torque estimate, x, y, z N m FRD;
   ``TRUE_FD``: simulator truth, disturbance force N NED (SITL only)
 - EXTENDED_SYS_STATE: landed_state (MAV_LANDED_STATE)
-- ACTUATOR_OUTPUT_STATUS: actuator[0..3], motor thrust 0..1 of each motor's maximum
+
+ACTUATOR_OUTPUT_STATUS is not read: the force estimate uses the commanded thrust through the motor
+model (docs/control.md, "Which thrust"), so it is neither requested nor decoded.
 """
 
 from __future__ import annotations
@@ -41,7 +43,6 @@ STREAM_RATES_HZ = {
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
     mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU: 100.0,
     mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    mavlink2.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 50.0,
 }
 """What ``request_streams`` asks for with MAV_CMD_SET_MESSAGE_INTERVAL. DEBUG_VECT is left at the
 vehicle's default (50 Hz per name in windback's SITL): one message id carries both TAU_D and
@@ -66,10 +67,10 @@ class TickSample:
     """
 
     __slots__ = ("time_ms", "pos_ned_m", "vel_ned_m_s", "q_wxyz", "rate_frd_rad_s", "accel_frd_m_s2",
-                 "imu_samples", "tau_d_frd_nm", "true_fd_ned_n", "landed_state", "actuator_norm")
+                 "imu_samples", "tau_d_frd_nm", "true_fd_ned_n", "landed_state")
 
     def __init__(self, time_ms, pos_ned_m, vel_ned_m_s, q_wxyz, rate_frd_rad_s, accel_frd_m_s2, imu_samples,
-                 tau_d_frd_nm, true_fd_ned_n, landed_state, actuator_norm):
+                 tau_d_frd_nm, true_fd_ned_n, landed_state):
         self.time_ms = time_ms
         self.pos_ned_m = pos_ned_m
         self.vel_ned_m_s = vel_ned_m_s
@@ -80,7 +81,6 @@ class TickSample:
         self.tau_d_frd_nm = tau_d_frd_nm
         self.true_fd_ned_n = true_fd_ned_n
         self.landed_state = landed_state
-        self.actuator_norm = actuator_norm
 
 
 class Telemetry:
@@ -105,7 +105,6 @@ class Telemetry:
         self.tau_d_frd_nm: tuple[float, float, float] | None = None
         self.true_fd_ned_n: tuple[float, float, float] | None = None
         self.landed_state = mavlink2.MAV_LANDED_STATE_UNDEFINED
-        self.actuator_norm: tuple[float, ...] | None = None
         self.battery_voltage_v: float | None = None
         self.statustexts: collections.deque[tuple[int, str]] = collections.deque(maxlen=STATUSTEXT_KEEP)
         self.statustext_count = 0
@@ -118,7 +117,6 @@ class Telemetry:
         session.on("HIGHRES_IMU", self._on_imu)
         session.on("DEBUG_VECT", self._on_debug_vect)
         session.on("EXTENDED_SYS_STATE", self._on_ext_state)
-        session.on("ACTUATOR_OUTPUT_STATUS", self._on_actuators)
         session.on("STATUSTEXT", self._on_statustext)
         session.on("SYS_STATUS", self._on_sys_status)
 
@@ -146,7 +144,7 @@ class Telemetry:
         else:
             accel = self.accel_frd_m_s2
         return TickSample(t_ms, self.pos_ned_m, self.vel_ned_m_s, self.q_wxyz, self.rate_frd_rad_s, accel, n,
-                          self.tau_d_frd_nm, self.true_fd_ned_n, self.landed_state, self.actuator_norm)
+                          self.tau_d_frd_nm, self.true_fd_ned_n, self.landed_state)
 
     def _on_attitude(self, m) -> None:
         self.attitude_time_ms = m.time_boot_ms
@@ -177,9 +175,6 @@ class Telemetry:
 
     def _on_ext_state(self, m) -> None:
         self.landed_state = m.landed_state
-
-    def _on_actuators(self, m) -> None:
-        self.actuator_norm = tuple(m.actuator[:4])  # ``active`` is a bitmask, not a count
 
     def _on_statustext(self, m) -> None:
         text = m.text
