@@ -22,6 +22,7 @@ G = 9.81
 PX4_OFFBOARD = 6 << 16
 PX4_AUTO_LOITER = (4 << 16) | (3 << 24)
 PX4_AUTO_LAND = (4 << 16) | (6 << 24)
+ARDU_STABILIZE, ARDU_LAND, ARDU_GUIDED_NOGPS = 0, 9, 20
 
 
 def _rot(q):
@@ -35,7 +36,8 @@ class FakeVehicle:
     """Point-mass vehicle. ``band_force_ned_n`` acts where |east - band_center_e_m| < band_half_width_m."""
 
     def __init__(self, mass_kg=0.154, max_thrust_n=4.6, spawn_ned_m=(0.0, 0.0, 0.0), band_force_ned_n=(0.0, 0.0, 0.0),
-                 band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True, refuse_offboard=False):
+                 band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True, refuse_offboard=False,
+                 autopilot: str = "px4"):
         self.mass_kg = mass_kg
         self.max_thrust_n = max_thrust_n
         self.pos = list(spawn_ned_m)
@@ -44,7 +46,13 @@ class FakeVehicle:
         self.thrust_norm = 0.0
         self.t_ms = 0
         self.armed = False
-        self.custom_mode = PX4_AUTO_LOITER
+        self.autopilot = autopilot
+        self.offboard_mode = PX4_OFFBOARD if autopilot == "px4" else ARDU_GUIDED_NOGPS
+        self.land_mode = PX4_AUTO_LAND if autopilot == "px4" else ARDU_LAND
+        self.custom_mode = PX4_AUTO_LOITER if autopilot == "px4" else ARDU_STABILIZE
+        self.params = {"VEH_MASS_KG": mass_kg, "VEH_THR_MAX_N": max_thrust_n, "VEH_MOT_TAU_S": 0.0}
+        if autopilot == "ardupilot":  # ArduPilot has no VEH_* but GUID_OPTIONS and a learned hover throttle
+            self.params = {"GUID_OPTIONS": 0.0, "MOT_THST_HOVER": mass_kg * G / max_thrust_n}
         self.setpoints = 0
         self.band_force = band_force_ned_n
         self.band_center_e_m = band_center_e_m
@@ -70,18 +78,19 @@ class FakeVehicle:
         t = m.get_type()
         if t == "SET_ATTITUDE_TARGET":
             self.setpoints += 1
-            if self.custom_mode == PX4_OFFBOARD and self.armed:
+            if self.custom_mode == self.offboard_mode and self.armed:
                 self.q = tuple(m.q)
                 self.thrust_norm = m.thrust
             self.step()
         elif t == "COMMAND_LONG":
             self.commands.append((m.command, (m.param1, m.param2, m.param3)))
             self.on_command(m)
-        elif t == "PARAM_REQUEST_READ":
-            params = {"VEH_MASS_KG": self.mass_kg, "VEH_THR_MAX_N": self.max_thrust_n, "VEH_MOT_TAU_S": 0.0}
-            if m.param_id in params:
-                self.conn.send(self.conn.mav.param_value_encode(m.param_id.encode(), params[m.param_id],
-                                                                mavlink2.MAV_PARAM_TYPE_REAL32, len(params), 0))
+        elif t in ("PARAM_REQUEST_READ", "PARAM_SET"):
+            if t == "PARAM_SET" and m.param_id in self.params:
+                self.params[m.param_id] = m.param_value
+            if m.param_id in self.params:
+                self.conn.send(self.conn.mav.param_value_encode(m.param_id.encode(), self.params[m.param_id],
+                                                                mavlink2.MAV_PARAM_TYPE_REAL32, len(self.params), 0))
 
     def ack(self, command, result) -> None:
         self.conn.send(self.conn.mav.command_ack_encode(command, result, 0, 0, 255, 190))
@@ -91,11 +100,17 @@ class FakeVehicle:
         if c == mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL:
             self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
         elif c == mavlink2.MAV_CMD_DO_SET_MODE:
-            if int(m.param2) == 6:
+            wanted = int(m.param2) << 16 if self.autopilot == "px4" else int(m.param2)
+            if wanted == self.offboard_mode:
                 ok = self.setpoints >= 5 and not self.refuse_offboard
+                if self.autopilot == "ardupilot":
+                    ok = ok and int(self.params["GUID_OPTIONS"]) & 8  # attitude thrust as collective thrust
                 if ok:
-                    self.custom_mode = PX4_OFFBOARD
+                    self.custom_mode = self.offboard_mode
                 self.ack(c, mavlink2.MAV_RESULT_ACCEPTED if ok else mavlink2.MAV_RESULT_DENIED)
+            elif self.autopilot == "ardupilot" and wanted == ARDU_LAND:
+                self.custom_mode = ARDU_LAND
+                self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
             else:
                 self.ack(c, mavlink2.MAV_RESULT_UNSUPPORTED)
             self._heartbeat_due = True
@@ -109,7 +124,7 @@ class FakeVehicle:
             else:
                 self.ack(c, mavlink2.MAV_RESULT_DENIED)
             self._heartbeat_due = True
-        elif c == mavlink2.MAV_CMD_NAV_LAND:
+        elif c == mavlink2.MAV_CMD_NAV_LAND and self.autopilot == "px4":
             self.custom_mode = PX4_AUTO_LAND
             self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
             self._heartbeat_due = True
@@ -121,7 +136,7 @@ class FakeVehicle:
         dt = 0.002
         fd = self.disturbance()
         for _ in range(10):
-            if self.custom_mode == PX4_AUTO_LAND and self.armed:
+            if self.custom_mode == self.land_mode and self.armed:
                 # level, descend at 0.5 m/s, disarm on touchdown
                 self.q = (1.0, 0.0, 0.0, 0.0)
                 self.vel = [0.0, 0.0, 0.5]
@@ -136,7 +151,7 @@ class FakeVehicle:
             if self.pos[2] > 0.0:  # the floor
                 self.pos[2] = 0.0
                 self.vel = [0.0, 0.0, 0.0]
-                if self.custom_mode == PX4_AUTO_LAND and self.armed:
+                if self.custom_mode == self.land_mode and self.armed:
                     self.armed = False
                     self._heartbeat_due = True
         self.t_ms += 20
@@ -158,7 +173,8 @@ class FakeVehicle:
     # -- MAVLink out ---------------------------------------------------------------------------
     def heartbeat(self) -> None:
         base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        self.conn.send(self.conn.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, base,
+        autopilot = mavlink2.MAV_AUTOPILOT_PX4 if self.autopilot == "px4" else mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+        self.conn.send(self.conn.mav.heartbeat_encode(mavlink2.MAV_TYPE_QUADROTOR, autopilot, base,
                                                       self.custom_mode, mavlink2.MAV_STATE_STANDBY))
         self._heartbeat_due = False
 

@@ -207,3 +207,22 @@ def test_airframe_parameters_fill_in_and_check_the_mission(tmp_path):
     # 5.0 N against the fake's VEH_THR_MAX_N 4.6: 8.7 % off, beyond the 5 % tolerance
     assert any("vehicle.max_thrust_n is 5 but the vehicle reports VEH_THR_MAX_N = 4.6" in w for w in report["warnings"])
     assert not any("mass_kg" in w for w in report["warnings"])
+
+
+def test_ardupilot_profile_sets_guid_options_and_flies_guided_nogps(tmp_path):
+    ardu = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(BAND_FORCE_N, 0.0, 0.0), autopilot="ardupilot")
+    result, vehicle = run(tmp_path, mission(autopilot="ardupilot"), ardu)
+    assert not result.aborted, result.abort_reason
+    assert int(vehicle.params["GUID_OPTIONS"]) & 8  # set by the ground station (the fake refuses mode 20 without)
+    assert [p for c, p in vehicle.commands if c == mavlink2.MAV_CMD_DO_SET_MODE] == [(1.0, 20.0, 0.0)]
+    assert not vehicle.armed and vehicle.pos[2] == 0.0
+    assert result.report["warnings"] == []  # the fake's hover throttle is m g / max_thrust_n
+
+
+def test_ardupilot_abort_lands_in_land_mode(tmp_path):
+    ardu = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), autopilot="ardupilot")
+    result, vehicle = run(tmp_path, mission(autopilot="ardupilot", **{"safety.max_tracking_error_m": 0.0005}), ardu)
+    assert result.aborted and "tracking error" in result.abort_reason
+    assert (1.0, 9.0, 0.0) in [p for c, p in vehicle.commands if c == mavlink2.MAV_CMD_DO_SET_MODE]  # LAND
+    assert mavlink2.MAV_CMD_NAV_LAND not in [c for c, _ in vehicle.commands]
+    assert not vehicle.armed and vehicle.pos[2] == 0.0
