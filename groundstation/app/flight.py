@@ -38,7 +38,7 @@ import datetime as _dt
 import math
 import os
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -104,6 +104,8 @@ FORCE_DISARM_MAGIC = 21196.0
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm (PX4, ArduPilot)."""
 WARN_TRACKING_FRACTION = 0.75
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
+MIN_TICK_RATE_FRACTION = 0.9
+"""Warn before take-off when the vehicle's positions come at less than this fraction of 50 Hz."""
 """A tracking error above this fraction of the limit is shown as a warning."""
 
 
@@ -387,6 +389,10 @@ class FlightRunner:
             return
         if not self.mission.safety.inside(s.pos_ned_m):
             raise Abort(f"vehicle at {list(np.round(s.pos_ned_m, 3))} is outside the geofence", land=False)
+        rate_hz = (self.ticks - 1) / elapsed_s if elapsed_s > 0 else 0.0
+        if rate_hz < MIN_TICK_RATE_FRACTION / TICK_S:
+            self.warnings.append(f"LOCAL_POSITION_NED arrives at {rate_hz:.0f} Hz of vehicle time, not "
+                                 f"{1 / TICK_S:.0f} Hz: the loop runs that slowly (the filters assume {TICK_S} s)")
         self.yaw_rad = yaw_from_quat(s.q_wxyz)
         self._start_command(mavlink2.MAV_CMD_DO_SET_MODE, *self.profile.offboard_set_mode)
         self.stage = "offboard"

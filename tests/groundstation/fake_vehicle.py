@@ -12,7 +12,6 @@ with LOCAL_POSITION_NED), so a whole flight runs deterministically in one thread
 from __future__ import annotations
 
 import collections
-import math
 
 from pymavlink.dialects.v20 import all as mavlink2
 

@@ -226,3 +226,12 @@ def test_ardupilot_abort_lands_in_land_mode(tmp_path):
     assert (1.0, 9.0, 0.0) in [p for c, p in vehicle.commands if c == mavlink2.MAV_CMD_DO_SET_MODE]  # LAND
     assert mavlink2.MAV_CMD_NAV_LAND not in [c for c, _ in vehicle.commands]
     assert not vehicle.armed and vehicle.pos[2] == 0.0
+
+
+def test_report_and_map_show_commands_read_the_run(flown, capsys):
+    result, _ = flown
+    assert cli.main(["report", str(result.run_dir)]) == 0
+    assert "fake_short" in capsys.readouterr().out
+    assert cli.main(["map", "show", str(result.run_dir / "map.npz")]) == 0
+    assert cli.main(["report", str(result.run_dir / "nope")]) == 2
+    assert "nope" in capsys.readouterr().err
