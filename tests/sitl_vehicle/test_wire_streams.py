@@ -187,3 +187,19 @@ def test_gcs_role_is_leaner_and_roles_are_checked():
 def test_local_position_ned_is_last_in_the_bundle_order():
     assert st.STREAMS[-1].name == "LOCAL_POSITION_NED"
     assert [sd.name for sd in st.STREAMS if sd.last] == ["LOCAL_POSITION_NED"]
+
+
+def test_every_builder_accepts_the_real_simulator_snapshot():
+    """The fake's fields are the facade's: every stream builds from a real Simulator snapshot."""
+    from sitl_vehicle.params import load_params
+    from sitl_vehicle.physics.wind import load_world
+    from sitl_vehicle.simulator import Simulator
+    sim = Simulator(load_params(), load_world("still"))
+    for _ in range(5):
+        sim.step()
+    snap = sim.snapshot()
+    for sd in st.STREAMS + (st.HEARTBEAT,):
+        m = decode(sd, snap, 10_000)
+        assert m.get_msgId() == sd.msg_id
+    assert decode(by_name("HIGHRES_IMU"), snap, 10_000).time_usec == 10_000   # sample of step 5
+    assert decode(by_name("HEARTBEAT"), snap, 0).custom_mode == sim.custom_mode
