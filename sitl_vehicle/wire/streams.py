@@ -197,9 +197,8 @@ def build_local_position_ned(s: Any, t_us: int, ctx: StreamContext) -> bytes:
 
 
 def _heading_cdeg(q: tuple[float, float, float, float]) -> int:
-    w, x, y, z = q
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return int(round(math.degrees(yaw) * 100.0)) % 36000
+    """Heading 0..35999 centidegrees (the yaw of euler_from_q)."""
+    return int(round(math.degrees(euler_from_q(q)[2]) * 100.0)) % 36000
 
 
 def build_global_position_int(s: Any, t_us: int, ctx: StreamContext) -> bytes:
