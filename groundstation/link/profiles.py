@@ -23,6 +23,15 @@ MOT_THST_HOVER and warns when the mission disagrees by more than 25 %. Setpoints
 after the mode switch (GUID_TIMEOUT, 3 s, levels the vehicle if they stop). Landing on abort:
 DO_SET_MODE LAND (mode 9). ArduPilot disarms by itself after landing (DISARM_DELAY); our disarm
 command then finds it disarmed already.
+
+Arming and take-off, both autopilots: the vehicle is armed after the mode switch (PX4 arms in
+OFFBOARD; ArduPilot arms in GUIDED_NOGPS, which needs no position estimate of its own). Neither
+autopilot's take-off command is used (PX4's AUTO.TAKEOFF and ArduPilot's NAV_TAKEOFF fly their
+own position controller, and GUIDED_NOGPS has none): the take-off is the reference's climb,
+flown with attitude setpoints like the rest of the round trip, starting at the tick the arming
+is acknowledged (ArduPilot disarms a vehicle left on the ground at low throttle after
+DISARM_DELAY, 10 s; the climb begins at once). Thrust before arming is zero; PX4 spins the
+motors at idle once armed.
 """
 
 from __future__ import annotations
