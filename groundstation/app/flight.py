@@ -247,7 +247,6 @@ class FlightRunner:
         self.rates = MessageRates(session)
         self.csv = runlog.FlightCsvWriter(run_dir / "flight.csv")
         self.stage = "stream"
-        self.phase = "connect"
         self.pending = None
         self.warnings: list[str] = []
         self.aborted = False
