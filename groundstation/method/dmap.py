@@ -254,6 +254,8 @@ class DisturbanceMap:
         except OSError as exc:
             raise MapFileError(path, f"cannot create a temporary file in {directory}: {exc}") from exc
         try:
+            # mkstemp creates the file 0600; give the map the permissions a plain open() would.
+            os.fchmod(fd, 0o666 & ~_current_umask())
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, meta=np.array(meta_json), **{k: self._data[k][: self._n] for k in MAP_ARRAYS})
                 f.flush()
@@ -514,6 +516,13 @@ def _check_arrays(data: dict[str, np.ndarray]) -> str | None:
         if not np.isfinite(v).all():
             return f"array {name} contains non-finite values"
     return None
+
+
+def _current_umask() -> int:
+    """The process umask (reading it needs setting it; restored at once)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def _fsync_directory(directory: str) -> None:

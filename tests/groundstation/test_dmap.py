@@ -151,6 +151,15 @@ def test_save_load_round_trip(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["map.npz"]  # no temporary left behind
 
 
+
+def test_saved_map_has_the_permissions_of_a_plain_file(tmp_path):
+    """The temporary file behind the atomic save must not leave the map private (0600)."""
+    plain = tmp_path / "plain"
+    plain.write_bytes(b"")
+    path = tmp_path / "map.npz"
+    line_map().save_npz(path)
+    assert (path.stat().st_mode & 0o777) == (plain.stat().st_mode & 0o777)
+
 def test_load_errors_name_the_file_and_the_problem(tmp_path):
     with pytest.raises(MapFileError, match="no such file") as e:
         DisturbanceMap.load(tmp_path / "none.npz")
