@@ -51,13 +51,16 @@ DEFAULT_FORCE_CUTOFF_HZ = 4.0
 #: describe the same place.
 DEFAULT_TORQUE_CUTOFF_HZ = 4.0
 
-#: Cut-off of the eq. (10) residual low-pass (live estimate minus recorded force), Hz. The
-#: residual should carry only what the record cannot know: a flow that drifted, and above all
-#: the faster vehicle's own drag (the record was taken at the outbound speed). It should have
-#: converged by the end of the return's speed-up, T_a = 2 v / a_max = 1 s for 1 m/s at 2 m/s^2:
-#: five time constants in 1 s give 0.8 Hz, still 8x below the rate at which a 1 m/s return
-#: crosses the 15 cm jet, so the live estimate's lagged view of the flow stays out.
-DEFAULT_RESIDUAL_CUTOFF_HZ = 0.8
+#: Cut-off of the eq. (10) residual low-pass (live estimate minus the record at the vehicle's own
+#: position), Hz: the force filter's. The residual compares the live estimate with the record at
+#: the place the live estimate describes, so the flow's spatial structure cancels out of it and
+#: what remains is what the record cannot know: a flow that drifted, and above all the faster
+#: vehicle's own drag (the record was taken at the outbound speed). That drag builds up during
+#: the return's speed-up like any force the baseline follows, so the residual gets the same
+#: bandwidth as the baseline's own estimate: then the map estimate is the baseline's plus the
+#: record's change between the vehicle and the look-ahead point, never slower than the baseline
+#: at what the record misses (docs/control.md "Return estimate").
+DEFAULT_RESIDUAL_CUTOFF_HZ = DEFAULT_FORCE_CUTOFF_HZ
 
 #: First-order motor time constant assumed when the vehicle does not report one, s
 #: (brief/REFERENCES: about 25 ms for a vehicle of this size; RotorS Crazyflie 12.5 ms up,
@@ -364,15 +367,19 @@ class ForceEstimator:
 class ReturnForceEstimator:
     """Return-leg force estimate, the paper's eq. (10) read as a residual filter:
 
-        f_ret[k] = f_rec[k] + LPF(f_raw[k] - f_rec[k])
+        f_ret[k] = f_rec(x_ahead)[k] + LPF(f_raw[k] - f_rec(x)[k])
 
-    The recorded force ``f_rec`` (the map, at the query point) passes straight through, with
-    no filter lag; only the residual between the live raw eq. (7) estimate and the record is
-    low-passed, so slow map errors (bias, a drifted flow, the faster vehicle's own drag) are
-    corrected while the live estimate's fast errors are not. With ``f_raw == f_rec`` the
-    output is ``f_rec`` at once; a step in ``f_rec`` appears in the output in the same tick.
-    docs/control.md explains why this, and not the literal typesetting, is the sensible
-    reading.
+    The recorded force at the feed-forward's query point ``x_ahead`` (the look-ahead point;
+    the vehicle's position ``x`` without look-ahead, as in the paper) passes straight through,
+    with no filter lag; only the residual between the live raw eq. (7) estimate and the record
+    *at the vehicle's position* ``x``, where the live estimate is measured, is low-passed. The
+    flow's shape cancels out of that residual, so it carries only what the record gets wrong
+    (bias, a drifted flow, the faster vehicle's own drag). Comparing the live estimate with the
+    record at the look-ahead point instead would put the difference between two places into the
+    residual, which then cancels part of the feed-forward at every edge of the flow.
+    With ``f_raw == f_rec`` the output is ``f_rec`` at once; a step in ``f_rec`` appears in
+    the output in the same tick. docs/control.md explains why this, and not the literal
+    typesetting, is the sensible reading.
 
     Map misses (``recorded_force_ned_n=None``, beyond ``max_distance_m``) use ``f_rec = 0``,
     i.e. the estimate falls back to the plain low-passed live estimate. When coverage starts
@@ -418,14 +425,32 @@ class ReturnForceEstimator:
         """Start over, as if newly constructed with ``initial_estimate_ned_n``."""
         self.__init__(self._filter.cutoff_hz, self._filter.dt_s, initial_estimate_ned_n)
 
-    def update(self, raw_force_ned_n: Sequence[float],
-               recorded_force_ned_n: Sequence[float] | None) -> np.ndarray:
-        """One tick: live raw eq. (7) estimate (``ForceEstimator.raw``) and the recorded force
-        at the query point (``None`` if the map has none there) -> the return estimate, NED, N."""
+    def update(self, raw_force_ned_n: Sequence[float], recorded_force_ned_n: Sequence[float] | None,
+               recorded_here_ned_n: Sequence[float] | None | str = "same") -> np.ndarray:
+        """One tick -> the return estimate, NED, N.
+
+        Parameters
+        ----------
+        raw_force_ned_n : the live raw eq. (7) estimate (``ForceEstimator.raw``).
+        recorded_force_ned_n : the record at the feed-forward's query point (the look-ahead
+            point), ``None`` if the map has none there.
+        recorded_here_ned_n : the record at the vehicle's own position, where the live estimate
+            is measured (``None``: none there, counts as zero); ``"same"`` (default): the vehicle
+            is at the query point (no look-ahead).
+        """
         raw = _vec3(raw_force_ned_n, "ReturnForceEstimator.update()", "raw_force_ned_n")
         has_record = recorded_force_ned_n is not None
         rec = (_vec3(recorded_force_ned_n, "ReturnForceEstimator.update()", "recorded_force_ned_n")
                if has_record else np.zeros(3))
+        if isinstance(recorded_here_ned_n, str):
+            if recorded_here_ned_n != "same":
+                raise EstimationError(f"ReturnForceEstimator.update(): recorded_here_ned_n must be 3 numbers, "
+                                      f"None or 'same', got {recorded_here_ned_n!r}")
+            here = rec
+        elif recorded_here_ned_n is None:
+            here = np.zeros(3)
+        else:
+            here = _vec3(recorded_here_ned_n, "ReturnForceEstimator.update()", "recorded_here_ned_n")
         if self._had_record is None:
             if self._initial is not None:
                 self._filter.reset(self._initial - rec)
@@ -435,7 +460,7 @@ class ReturnForceEstimator:
         elif has_record != self._had_record:
             # coverage starts or ends: keep rec + residual continuous across the switch
             self._filter.reset(self._value - rec)
-        residual = self._filter.update(raw - rec)
+        residual = self._filter.update(raw - here)
         self._value = rec + residual
         self._had_record = has_record
         return self._value.copy()

@@ -237,6 +237,44 @@ def test_map_miss_falls_back_to_the_live_low_pass_continuously():
     assert np.allclose(back, after + a * (live - after), atol=1e-9)
 
 
+def test_look_ahead_record_passes_whole_when_the_live_estimate_agrees_with_the_record_here():
+    # The vehicle is about to enter a flow (the record ahead steps to 0.4 N) while the live
+    # estimate still agrees with the record at its own position (0): the residual, taken
+    # against the record here, stays zero, so the record ahead is fed forward whole, tick
+    # after tick. Taken against the record ahead (the default "same"), the residual would
+    # learn the difference of the two places and eat the feed-forward away as (1 - alpha)^k.
+    a = lowpass_alpha(0.5, 0.02)
+    ahead, here, raw = np.array([0.4, 0.0, 0.0]), np.zeros(3), np.zeros(3)
+    split = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    same = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    for k in range(1, 21):
+        assert np.allclose(split.update(raw, ahead, here), ahead, atol=1e-15)
+        assert np.allclose(same.update(raw, ahead), ahead * (1.0 - a) ** k, atol=1e-12)
+
+
+def test_residual_against_the_record_here_learns_a_bias_whatever_lies_ahead():
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    bias = np.array([0.0, 0.02, 0.0])  # e.g. the return's own drag, absent from the record
+    tau = 1.0 / (2.0 * math.pi * 0.5)
+    for k in range(60):
+        here = np.array([0.1 * math.sin(0.2 * k), 0.0, 0.0])
+        ahead = np.array([0.1 * math.sin(0.2 * (k + 5)), 0.0, 0.0])
+        out = est.update(here + bias, ahead, here)
+        assert np.allclose(out, ahead + bias * (1.0 - math.exp(-(k + 1) * 0.02 / tau)), atol=1e-12)
+
+
+def test_record_here_missing_counts_as_zero_and_bad_values_are_refused():
+    a = lowpass_alpha(0.5, 0.02)
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    raw, ahead = np.array([0.1, 0.0, 0.0]), np.array([0.3, 0.0, 0.0])
+    # first update: residual state from zero towards raw - 0
+    assert np.allclose(est.update(raw, ahead, None), ahead + a * raw)
+    with pytest.raises(EstimationError, match="recorded_here_ned_n"):
+        est.update(raw, ahead, [0.0, math.inf, 0.0])
+    with pytest.raises(EstimationError, match="recorded_here_ned_n"):
+        est.update(raw, ahead, "elsewhere")
+
+
 def test_return_estimator_reset_and_errors():
     est = ReturnForceEstimator()
     est.update([1.0, 0.0, 0.0], [0.0, 0.0, 0.0])
