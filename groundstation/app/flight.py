@@ -472,7 +472,8 @@ class FlightRunner:
                                                        mp.lookahead_s, mp.vertical_lookahead_s)
                 hit = self.feed_forward.lookup_at(t, s.pos_ned_m, self.reference)
                 fd_ff = None if hit is None else hit.force_ned_n
-                fd_used = self.return_est.update(fd_raw, fd_ff)
+                here = self.feed_forward.lookup_here(s.pos_ned_m)  # the residual's reference point
+                fd_used = self.return_est.update(fd_raw, fd_ff, None if here is None else here.force_ned_n)
             else:  # oracle
                 if s.true_fd_ned_n is None:
                     raise Abort("return mode oracle: the vehicle stopped sending TRUE_FD")

@@ -500,6 +500,14 @@ class MapFeedForward:
         force[2] = 0.0 if s_v is None else s_v.force_ned_n[2]
         return MapSample(force, s_h.torque_frd_nm, s_h.distance_m, s_h.index)
 
+    def lookup_here(self, pos_ned_m: Sequence[float]) -> MapSample | None:
+        """The record at the vehicle's own position (no look-ahead), with the same lookup
+        options: what the live estimate is compared with in the return estimate's residual
+        (``estimation.ReturnForceEstimator.update``'s ``recorded_here_ned_n``), since the live
+        estimate describes the force where the vehicle is, not where it is going."""
+        return self.dmap.query(np.asarray(pos_ned_m, dtype=float), self.lookup, self.k, self.max_distance_m,
+                               self.power)
+
 
 def _check_arrays(data: dict[str, np.ndarray]) -> str | None:
     """The first problem with a set of map arrays, or None."""

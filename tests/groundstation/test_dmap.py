@@ -296,3 +296,16 @@ def test_feed_forward_queries_ahead_along_the_reference():
     assert paper.force_ned_n[0] == pytest.approx(0.1 * pos[1], abs=1e-4)
     with pytest.raises(MapQueryError, match="lookahead_s"):
         MapFeedForward(m, lookahead_s=-0.1)
+
+
+def test_feed_forward_record_here_is_the_plain_lookup_at_the_vehicle():
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    m = line_map(1001, force=lambda e: (0.1 * e, 0.0, 0.3 * e))
+    ff = MapFeedForward(m, lookup="idw", k=4, lookahead_s=0.1, max_distance_m=0.05)
+    pos = np.array([0.01, 0.37, -1.0])
+    here = ff.lookup_here(pos)
+    # the record where the vehicle is, not 0.1 s ahead: 0.1 N/m x 0.37 m
+    assert here.force_ned_n[0] == pytest.approx(0.1 * 0.37, abs=1e-4)
+    want = m.query(pos, "idw", 4, 0.05)
+    assert np.array_equal(here.force_ned_n, want.force_ned_n) and here.index == want.index
+    assert ff.lookup_here([0.2, 0.37, -1.0]) is None  # beyond max_distance_m: no record here
