@@ -3,8 +3,9 @@
 ``return_rmse.png``: the return leg's RMSE per variant, mean with the sample standard deviation
 as error bars and every repeat as a dot, beside the wind-induced part (the RMSE of the error's
 difference to the still-air twin). ``error_vs_time.png``: the position error |p - p_ref| of one
-repeat (the first seed) of every variant on one figure, the whole flight above and the return
-leg enlarged below, the return shaded as in the paper's Fig. 8.
+repeat (the first seed) of every variant on one figure, from the outbound to the end of the return
+above (take-off and landing left out) and the return leg enlarged below, the return shaded as in
+the paper's Fig. 8.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def plot_error_vs_time(data: Mapping, outcomes: Sequence, path: Path) -> Path | 
     for o in chosen:
         t = o.table.columns["t_s"]
         e = o.table.error_m() * 1000
-        keep = t >= t_from
+        keep = (t >= t_from) & (t <= (span[1] + 0.5 if span is not None else np.inf))  # not the landing
         colour = VARIANT_COLOURS.get(o.plan.variant, None)
         ret = o.legs_rmse_m.get("return")
         label = o.plan.variant + (f" (return RMSE {ret * 1000:.1f} mm)" if ret is not None else "")
@@ -105,7 +106,7 @@ def plot_error_vs_time(data: Mapping, outcomes: Sequence, path: Path) -> Path | 
             m = (t >= span[0] - 0.5) & (t <= span[1] + 0.5)
             ax_ret.plot(t[m], e[m], color=colour, linewidth=1.2, label=o.plan.variant)
     ax_all.set_ylabel("|p - p_ref|, mm")
-    ax_all.set_title(f"{data['mission']} in {data['world']}, seed {seed}: position error from the outbound on",
+    ax_all.set_title(f"{data['mission']} in {data['world']}, seed {seed}: position error, outbound to return",
                      fontsize=10)
     ax_all.legend(loc="upper left", fontsize=8)
     ax_all.grid(alpha=0.3)
