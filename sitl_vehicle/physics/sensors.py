@@ -15,34 +15,12 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-import numpy as np
 
 from sitl_vehicle.params import VehicleParams
-
-NOISE_BLOCK_ROWS = 4096
+from sitl_vehicle.physics.noise import NormalRows
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
-
-
-class _Rows:
-    """Seeded standard-normal rows from pre-generated blocks."""
-
-    __slots__ = ("_rng", "_cols", "_rows", "_i")
-
-    def __init__(self, seed: int | Sequence[int], cols: int) -> None:
-        self._rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
-        self._cols = cols
-        self._rows: list[list[float]] = []
-        self._i = 0
-
-    def row(self) -> list[float]:
-        i = self._i
-        if i >= len(self._rows):
-            self._rows = self._rng.standard_normal((NOISE_BLOCK_ROWS, self._cols)).tolist()
-            i = 0
-        self._i = i + 1
-        return self._rows[i]
 
 
 class Imu:
@@ -51,7 +29,7 @@ class Imu:
 
     def __init__(self, params: VehicleParams, seed: int = 0) -> None:
         self.params = params
-        self._noise = _Rows([int(seed), 0x1A0], 12)
+        self._noise = NormalRows([int(seed), 0x1A0], 12)
         self.accel_bias_frd_m_s2 = [0.0, 0.0, 0.0]
         self.gyro_bias_frd_rad_s = [0.0, 0.0, 0.0]
         self._dt = -1.0
@@ -104,7 +82,7 @@ class MocapPose:
         self.params = params
         self.rate_hz = params.mocap_rate_hz
         self.period_s = 1.0 / params.mocap_rate_hz
-        self._noise = _Rows([int(seed), 0x30CA], 6)
+        self._noise = NormalRows([int(seed), 0x30CA], 6)
         self._sp = params.mocap_pos_noise_m
         self._sa = math.radians(params.mocap_att_noise_deg)
         self._next_t_s = 0.0

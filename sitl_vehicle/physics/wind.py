@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from sitl_vehicle.params import YamlLoader
+from sitl_vehicle.physics.noise import NormalRows
 
 Vec3 = tuple[float, float, float]
 
@@ -39,7 +40,6 @@ FT_PER_M = 1.0 / 0.3048
 DRYDEN_MIN_REFERENCE_SPEED_M_S = 1.0   # floor of the Taylor advection speed V when no mean wind
 DRYDEN_SPECS = ("mil_f_8785c", "mil_hdbk_1797")
 
-NOISE_BLOCK_ROWS = 4096     # normal samples pre-generated per refill (rows x channels)
 
 
 class WorldError(ValueError):
@@ -104,26 +104,6 @@ class TimeProfile:
 
 
 CONSTANT_PROFILE = TimeProfile()
-
-
-class _NormalStream:
-    """Seeded standard-normal samples handed out row by row from pre-generated blocks."""
-
-    __slots__ = ("_rng", "_cols", "_rows", "_i")
-
-    def __init__(self, seed_seq: np.random.SeedSequence, cols: int) -> None:
-        self._rng = np.random.Generator(np.random.PCG64(seed_seq))
-        self._cols = cols
-        self._rows: list[list[float]] = []
-        self._i = 0
-
-    def row(self) -> list[float]:
-        i = self._i
-        if i >= len(self._rows):
-            self._rows = self._rng.standard_normal((NOISE_BLOCK_ROWS, self._cols)).tolist()
-            i = 0
-        self._i = i + 1
-        return self._rows[i]
 
 
 class _Advancing:
@@ -243,7 +223,7 @@ class RoundJet(_Advancing):
         self._open_fraction = 1.0 - self.blocked_fraction
         self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
-        self._noise = _NormalStream(seed_seq or np.random.SeedSequence(0), 3)
+        self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 3)
         r0 = self._noise.row()
         self._n = [r0[0], r0[1], r0[2]]   # start in the stationary distribution
         self._ou_cache: tuple[float, float, float] = (-1.0, 0.0, 0.0)
@@ -451,7 +431,7 @@ class DrydenWind(_Advancing):
         )
         heading = math.atan2(self.mean[1], self.mean[0]) if math.hypot(self.mean[0], self.mean[1]) > 1e-9 else 0.0
         self._cos_h, self._sin_h = math.cos(heading), math.sin(heading)
-        self._noise = _NormalStream(seed_seq or np.random.SeedSequence(0), 5)
+        self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 5)
         self._coeffs_dt = -1.0
         self._coeffs: tuple = ()
         # States: u (1), v (2), w (2), started from the stationary distribution.
