@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-
 from sitl_vehicle.params import VehicleParams
 from sitl_vehicle.physics.noise import NormalRows
 
