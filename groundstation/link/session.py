@@ -230,12 +230,12 @@ class Session:
             counts[mtype] = counts.get(mtype, 0) + 1
             if mtype == "HEARTBEAT":
                 self._on_heartbeat(m)
-            elif mtype == "COMMAND_ACK":
+            if vehicle.system_id and m._header.srcSystem != vehicle.system_id:
+                continue  # another system on the same link (a second GCS, a companion)
+            if mtype == "COMMAND_ACK":
                 self._on_command_ack(m)
             elif mtype == "PARAM_VALUE":
                 self._params[m.param_id] = m.param_value
-            if vehicle.system_id and m._header.srcSystem != vehicle.system_id:
-                continue  # another system on the same link (a second GCS, a companion)
             hs = handlers.get(mtype)
             if hs:
                 for h in hs:

@@ -307,6 +307,23 @@ def test_ack_for_another_ground_station_is_ignored():
     assert not pending.done
 
 
+def test_ack_and_param_value_from_another_system_are_ignored():
+    session, vehicle, clock = session_pair()
+    vehicle_heartbeat(vehicle)
+    session.poll()
+    pending = session.start_command(400, 1.0)
+    vehicle.mav.srcSystem = 7  # a second vehicle (or a companion) answering its own ground station
+    vehicle.send(vehicle.mav.command_ack_encode(400, mavlink2.MAV_RESULT_DENIED, 0, 0, 255, 190))
+    vehicle.send(vehicle.mav.param_value_encode(b"COM_OF_LOSS_T", 9.0, mavlink2.MAV_PARAM_TYPE_REAL32, 1, 0))
+    session.poll()
+    assert not pending.done and "COM_OF_LOSS_T" not in session._params
+    vehicle.mav.srcSystem = 1
+    vehicle.send(vehicle.mav.command_ack_encode(400, mavlink2.MAV_RESULT_ACCEPTED, 0, 0, 255, 190))
+    vehicle.send(vehicle.mav.param_value_encode(b"COM_OF_LOSS_T", 0.5, mavlink2.MAV_PARAM_TYPE_REAL32, 1, 0))
+    session.poll()
+    assert pending.accepted and session._params["COM_OF_LOSS_T"] == pytest.approx(0.5)
+
+
 def test_message_interval_request_in_microseconds():
     session, vehicle, clock = session_pair()
     vehicle_heartbeat(vehicle)
