@@ -57,8 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
     fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
-    fly.add_argument("--signing-key-file", metavar="F", help="MAVLink 2 signing key (64 hex digits, 32 bytes, or "
-                                                             "a passphrase), overrides the mission's")
+    fly.add_argument("--signing-key-file", metavar="F", help="MAVLink 2 signing key file (64 hex digits or 32 raw "
+                                                             "bytes), overrides the mission's")
     fly.add_argument("--heartbeat-timeout", type=float, metavar="S",
                      help="seconds to wait for the vehicle's heartbeat (default 10, 30 with --sitl)")
     fly.set_defaults(func=_fly)
