@@ -61,9 +61,9 @@ class Quadrotor:
     rate_frd_rad_s (3), motor_thrust_n (4, PX4 order). ``on_ground`` tells whether the vehicle
     rests on the ground plane NED z = 0 (which it never passes).
 
-    ``step`` samples the world's wind at the four rotor hubs and the centre and then calls
-    ``world.wind.advance(t_s, dt_s)`` itself (a repeated advance of the same interval is a
-    no-op, so a caller that also advances the wind does no harm).
+    ``step`` samples the world's wind at the four rotor hubs and the centre; it does not advance
+    the wind's turbulence state: that is the caller's ``world.wind.advance(t_s, dt_s)``, once
+    per step (the Simulator does it before the dynamics).
     """
 
     def __init__(self, params: VehicleParams, world: World,
@@ -99,7 +99,6 @@ class Quadrotor:
         wind = world.wind
         self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
         self._wind_one = wind.velocity_ned_m_s
-        self._wind_advance = wind.advance
 
     # ------------------------------------------------------------------------------------------
     def step(self, t_s: float, dt_s: float, motor_cmd_n: Sequence[float]) -> StepInfo:
@@ -128,7 +127,6 @@ class Quadrotor:
             h = dt_s / n
             for k in range(n):
                 info = self._substep(t_s + k * h, h, cmd)
-        self._wind_advance(t_s, dt_s)
         self.last_info = info
         return info
 

@@ -63,8 +63,8 @@ class WindField(Protocol):
     def advance(self, t_s: float, dt_s: float) -> None:
         """Step the internal turbulence state from t_s to t_s + dt_s (seeded); no-op if none.
 
-        Calling it again for the interval just advanced is a no-op, so the vehicle and its
-        caller may both call it."""
+        Calling it again for the interval just advanced is a no-op, so two owners of one
+        world cannot step it twice (the Simulator advances it once per step)."""
         ...
 
 
