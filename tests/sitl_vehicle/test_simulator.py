@@ -131,3 +131,18 @@ def test_true_disturbance_force_is_reported_in_the_jet():
     assert s.in_air
     # hovering in the jet's shear layer: the flow pushes north (the jet's direction)
     assert s.true_fd_ned_n[0] > 0.01
+
+
+def test_mocap_samples_fall_on_the_first_step_at_or_after_each_5_ms():
+    """200 Hz mocap in 2 ms steps: due at 0, 5, 10, 15, ... ms, taken by the first step whose
+    time reaches it, i.e. at 0 (boot), 6, 10, 16, 20, 26, 30 ms (docs/autopilot.md)."""
+    sim = make()
+    times_ms = [0]
+    last = sim.snapshot().pos_ned_m
+    for _ in range(15):
+        sim.step()
+        pos = sim.snapshot().pos_ned_m
+        if pos != last:                        # a new noisy sample (the vehicle rests on the ground)
+            times_ms.append(round(sim.t_s * 1000))
+        last = pos
+    assert times_ms == [0, 6, 10, 16, 20, 26, 30]
