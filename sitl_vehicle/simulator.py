@@ -25,7 +25,6 @@ from sitl_vehicle.autopilot.commander import (
     SUB_AUTO_LAND,
     Commander,
     CommandOutcome,
-    encode_custom_mode,
 )
 from sitl_vehicle.autopilot.estimator import OnboardEstimator
 from sitl_vehicle.autopilot.gains import OnboardGains
@@ -152,7 +151,7 @@ class Simulator:
         self.gains = OnboardGains.from_motor_time_constant(params.motor_time_constant_s)
         g = self.gains
         self._max_thrust_total_n = params.max_thrust_total_n
-        self._max_thrust_motor_n = params.max_thrust_total_n / 4.0
+        self._max_thrust_motor_n = params.max_thrust_per_motor_n
         self._att = AttitudeController(g.tilt_time_constant_s, g.yaw_time_constant_s,
                                        g.max_rate_xy_rad_s, g.max_rate_z_rad_s)
         self._rates = RateController(params.inertia_kg_m2, g.rate_xy_time_constant_s, g.rate_z_time_constant_s)
@@ -323,7 +322,7 @@ class Simulator:
             armed=c.armed,
             main_mode=c.main_mode,
             sub_mode=c.sub_mode,
-            custom_mode=encode_custom_mode(c.main_mode, c.sub_mode),
+            custom_mode=c.custom_mode,
             landed=landed,
             in_air=not landed,
             failsafe=c.failsafe,

@@ -74,9 +74,9 @@ class Mixer:
 
     @classmethod
     def from_params(cls, params) -> "Mixer":
-        """Mixer for a VehicleParams (rotor geometry, k_m, per-motor limit max_thrust_total_n/4)."""
+        """Mixer for a VehicleParams (rotor geometry, k_m, per-motor limit max_thrust_per_motor_n)."""
         return cls(params.rotor_positions_frd_m, params.rotor_spin_dirs, params.yaw_moment_coeff_m,
-                   params.max_thrust_total_n / 4.0)
+                   params.max_thrust_per_motor_n)
 
     def mix(self, collective_n: float, torque_frd_nm: Vec3) -> Thrusts4:
         """Four motor thrusts, N, each in [0, max_thrust_per_motor_n], PX4 order.
