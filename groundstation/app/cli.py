@@ -51,7 +51,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--lockstep", action="store_true", help="with --sitl: run the simulation in lockstep "
                                                              "(as fast as possible, deterministic)")
     fly.add_argument("--connect", metavar="URL", help="vehicle connection, overrides the mission's "
-                                                      "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty...)")
+                                                      "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty...); "
+                                                      "not with --sitl")
     fly.add_argument("--return-mode", choices=RETURN_MODES, help="overrides the mission's return.mode")
     fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/)")
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
@@ -122,6 +123,9 @@ def _fly(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     if args.lockstep and not args.sitl:
         return _error(cmd, "--lockstep: only with --sitl (an external `sitl --lockstep` needs no option here)",
+                      EXIT_BAD_INPUT)
+    if args.connect and args.sitl:
+        return _error(cmd, "--connect: not with --sitl (the child SITL is reached on a free port of its own)",
                       EXIT_BAD_INPUT)
     for opt, value in (("--world", args.world), ("--seed", args.seed)):
         if value is not None and not args.sitl:

@@ -133,6 +133,9 @@ def test_bad_option_values_exit_2(tmp_path, capsys):
     assert "--lockstep" in capsys.readouterr().err
     assert cli.main(["fly", str(path), "--connect", "carrier-pigeon"]) == 2
     assert "--connect" in capsys.readouterr().err
+    # --sitl listens on a free port of its own: a --connect beside it would be silently ignored
+    assert cli.main(["fly", str(path), "--sitl", "--connect", "udpin:127.0.0.1:14540"]) == 2
+    assert "--connect: not with --sitl" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("path", sorted(MISSIONS.glob("*.yaml")), ids=lambda p: p.name)
