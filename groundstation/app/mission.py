@@ -366,8 +366,6 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
     for i in range(1, len(points)):
         if math.dist(points[i - 1], points[i]) < 1e-6:
             raise c.fail(point_keys[i], f"repeats the previous point {list(points[i - 1])}")
-    if math.dist(points[0], points[-1]) < 1e-6 and len(points) == 2:
-        raise c.fail("route", "A and B are the same point")
     for k, p in zip(point_keys, points):
         if p[2] >= 0.0:
             raise c.fail(k, f"must be above the ground (NED down < 0), got {list(p)}")
@@ -403,7 +401,7 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
             raise c.fail(f"estimator.{k}", f"must be below the 50 Hz loop's Nyquist frequency {nyquist:g} Hz, "
                                            f"got {getattr(estimator, k):g}")
 
-    map_defaults = _map_defaults()
+    map_defaults = MapSpec()
     m = c.mapping(data.get("map"), "map")
     c.only(m, "map", ("lookup", "k", "max_distance_m", "lookahead_s", "vertical_lookahead_s"))
     map_spec = MapSpec(lookup=c.choice(m.get("lookup", map_defaults.lookup), "map.lookup", LOOKUPS),
@@ -450,11 +448,6 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
                    sitl=sitl, takeoff_altitude_m=takeoff_altitude_m, outbound=outbound, hold_at_b_s=hold_at_b_s,
                    return_leg=return_leg, controller=controller, estimator=estimator, map=map_spec, safety=safety,
                    signing_key_file=key_file)
-
-
-def _map_defaults() -> MapSpec:
-    """Lookup defaults of the disturbance-map module."""
-    return MapSpec()
 
 
 def _load_controller(c: _Checker, data: dict, vehicle: VehicleSpec) -> ControllerSpec:

@@ -60,6 +60,7 @@ BAD = [
     ("missing-route", _with(route=_DELETE), "route", "missing"),
     ("missing-b", _with(**{"route.b_ned_m": _DELETE}), "route.b_ned_m", "missing"),
     ("both-route-forms", _with(**{"route.waypoints_ned_m": [[0, 0, -1], [0, 1, -1]]}), "route", "not both"),
+    ("a-equals-b", _with(**{"route.b_ned_m": [0.0, -1.25, -1.0]}), "route.b_ned_m", "repeats the previous point"),
     ("one-waypoint", _with(route={"waypoints_ned_m": [[0, 0, -1]]}), "route.waypoints_ned_m", "at least 2"),
     ("bad-mode", _with(**{"return.mode": "fastest"}), "return.mode", "must be one of pd, baseline, map, oracle"),
     ("bad-lookup", _with(**{"map.lookup": "linear"}), "map.lookup", "must be one of nearest, idw"),
