@@ -20,6 +20,7 @@ from typing import Any, Callable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from sitl_vehicle.physics.rotation import quat_to_euler, rotate_ned_to_frd
 from sitl_vehicle.wire.geo import LocalProjection
 
 #: Shortest stream interval (us): one 500 Hz simulation step. Shorter requests are clamped.
@@ -103,28 +104,6 @@ def _cls(msg_id: int) -> type:
 
 
 # -- helpers ----------------------------------------------------------------------------------
-def euler_from_q(q: tuple[float, float, float, float]) -> tuple[float, float, float]:
-    """Roll, pitch, yaw (rad, ZYX Tait-Bryan as MAVLink ATTITUDE) of q [w, x, y, z] FRD->NED."""
-    w, x, y, z = q
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
-
-
-def ned_to_frd(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
-    """Rotate a NED vector into the body FRD frame: R(q)^T v."""
-    w, x, y, z = q
-    vx, vy, vz = v
-    # rows of R^T are the columns of R
-    return (
-        (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y + w * z) * vy + 2 * (x * z - w * y) * vz,
-        2 * (x * y - w * z) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z + w * x) * vz,
-        2 * (x * z + w * y) * vx + 2 * (y * z - w * x) * vy + (1 - 2 * (x * x + y * y)) * vz,
-    )
-
-
 def pressure_hpa(alt_amsl_m: float) -> float:
     """ISA static pressure (hPa) at ``alt_amsl_m``: 1013.25 (1 - 2.25577e-5 h)^5.25588."""
     return 1013.25 * (1.0 - 2.25577e-5 * alt_amsl_m) ** 5.25588
@@ -179,7 +158,7 @@ def build_sys_status(s: Any, t_us: int, ctx: StreamContext) -> bytes:
 
 
 def build_attitude(s: Any, t_us: int, ctx: StreamContext) -> bytes:
-    roll, pitch, yaw = euler_from_q(s.q_wxyz)
+    roll, pitch, yaw = quat_to_euler(s.q_wxyz)
     p, q, r = s.rate_frd_rad_s
     return _S_ATTITUDE.pack(t_us // 1000, roll, pitch, yaw, p, q, r)
 
@@ -197,8 +176,8 @@ def build_local_position_ned(s: Any, t_us: int, ctx: StreamContext) -> bytes:
 
 
 def _heading_cdeg(q: tuple[float, float, float, float]) -> int:
-    """Heading 0..35999 centidegrees (the yaw of euler_from_q)."""
-    return int(round(math.degrees(euler_from_q(q)[2]) * 100.0)) % 36000
+    """Heading 0..35999 centidegrees (the yaw of quat_to_euler, ZYX as MAVLink ATTITUDE)."""
+    return int(round(math.degrees(quat_to_euler(q)[2]) * 100.0)) % 36000
 
 
 def build_global_position_int(s: Any, t_us: int, ctx: StreamContext) -> bytes:
@@ -234,7 +213,7 @@ def build_attitude_target(s: Any, t_us: int, ctx: StreamContext) -> bytes:
 def build_highres_imu(s: Any, t_us: int, ctx: StreamContext) -> bytes:
     ax, ay, az = s.accel_frd_m_s2
     gx, gy, gz = s.gyro_frd_rad_s
-    mx, my, mz = ned_to_frd(s.q_wxyz, MAG_FIELD_NED_GAUSS)
+    mx, my, mz = rotate_ned_to_frd(s.q_wxyz, MAG_FIELD_NED_GAUSS)
     alt = ctx.projection.alt_amsl_m(s.pos_ned_m[2])
     return _S_HIGHRES_IMU.pack(int(round(s.imu_t_s * 1e6)), ax, ay, az, gx, gy, gz, mx, my, mz,
                                pressure_hpa(alt), 0.0, alt, AIR_TEMPERATURE_C, HIGHRES_IMU_FIELDS, 0)
