@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import all as mavlink2
 
-from groundstation.link.session import Session
+from groundstation.link.session import ParamError, Session
 
 PX4_OFFBOARD_MAIN_MODE = 6
 PX4_MAIN_MODES = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED",
@@ -182,7 +182,7 @@ def hover_thrust_warning(session: Session, profile: AutopilotProfile, mass_kg: f
         return None
     try:
         hover = session.read_param(profile.hover_throttle_param)
-    except Exception:
+    except ParamError:  # the autopilot does not publish it: nothing to compare
         return None
     ours = mass_kg * gravity_m_s2 / max_thrust_n
     if hover > 0 and abs(ours - hover) > HOVER_THRUST_MISMATCH * hover:

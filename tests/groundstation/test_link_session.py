@@ -12,7 +12,7 @@ from pymavlink.dialects.v20 import all as mavlink2
 from groundstation.link.connection import (Connection, ConnectionUrlError, LinkError, load_signing_key, loopback_pair,
                                            parse_connection_url)
 from groundstation.link.profiles import (ARDUPILOT, PX4, AttitudeSetpointSender, SetpointError, get_profile,
-                                         prepare_params)
+                                         hover_thrust_warning, prepare_params)
 from groundstation.link.session import (COMMAND_ACK_TIMEOUT_S, COMMAND_RETRIES, CommandError, NoLinkError, ParamError,
                                         Session)
 
@@ -382,6 +382,16 @@ def test_missing_parameter_is_an_error():
     session = param_session({})
     with pytest.raises(ParamError, match="GUID_OPTIONS: no PARAM_VALUE"):
         session.read_param("GUID_OPTIONS", timeout_s=0.05, retries=1)
+
+
+def test_hover_throttle_mismatch_is_warned_with_the_thrust_to_set():
+    # the mission hovers at 0.154 * 9.81 / 4.6 = 0.328 of max_thrust_n
+    assert hover_thrust_warning(param_session({"MOT_THST_HOVER": 0.35}), ARDUPILOT, 0.154, 4.6) is None  # 7 % off
+    w = hover_thrust_warning(param_session({"MOT_THST_HOVER": 0.5}), ARDUPILOT, 0.154, 4.6)  # 34 % off
+    assert w is not None and "MOT_THST_HOVER is 0.50" in w
+    assert "set vehicle.max_thrust_n to 3.02 N" in w  # 0.154 * 9.81 / 0.5 = 3.021 N
+    assert hover_thrust_warning(param_session({}), ARDUPILOT, 0.154, 4.6) is None  # not published: no comparison
+    assert hover_thrust_warning(param_session({"MOT_THST_HOVER": 0.5}), PX4, 0.154, 4.6) is None  # PX4 has none
 
 
 # -- profiles and setpoints ----------------------------------------------------------------------
