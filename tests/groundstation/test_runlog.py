@@ -33,10 +33,42 @@ def test_leg_rmse_matches_hand_value(tmp_path):
     assert table.columns["fd_true_n_n"][-1] == pytest.approx(0.2)
 
 
+# DESIGN "What a flight writes", written out here rather than taken from the module under test
+DESIGN_COLUMNS = ("t_s, phase, ref_n_m, ref_e_m, ref_d_m, pos_n_m, pos_e_m, pos_d_m, vel_n_m_s, vel_e_m_s, "
+                  "vel_d_m_s, q_w, q_x, q_y, q_z, thrust_cmd_n, fd_est_n_n, fd_est_e_n, fd_est_d_n, fd_ff_n_n, "
+                  "fd_ff_e_n, fd_ff_d_n, tau_est_x_nm, tau_est_y_nm, tau_est_z_nm, fd_true_n_n, fd_true_e_n, "
+                  "fd_true_d_n").split(", ")
+
+
 def test_header_is_design_order(tmp_path):
     path = tmp_path / "flight.csv"
     runlog.FlightCsvWriter(path).close()
-    assert path.read_text().splitlines()[0].split(",")[:5] == ["t_s", "phase", "ref_n_m", "ref_e_m", "ref_d_m"]
+    assert path.read_text().splitlines()[0].split(",") == DESIGN_COLUMNS
+
+
+def test_row_values_line_up_with_the_header(tmp_path):
+    path = tmp_path / "flight.csv"
+    row = runlog.FlightRow(1.5, "return", (1, 2, 3), (4, 5, 6), (7, 8, 9), (0.5, 0.5, 0.5, 0.5), 1.25,
+                           (10, 11, 12), (13, 14, 15), (16, 17, 18), (19, 20, 21))
+    with runlog.FlightCsvWriter(path) as w:
+        w.write(row)
+    header, line = (ln.split(",") for ln in path.read_text().splitlines())
+    got = dict(zip(header, line))
+    assert got["phase"] == "return" and float(got["t_s"]) == 1.5 and float(got["thrust_cmd_n"]) == 1.25
+    assert [float(got[f"ref_{a}_m"]) for a in "ned"] == [1, 2, 3]
+    assert [float(got[f"vel_{a}_m_s"]) for a in "ned"] == [7, 8, 9]
+    assert [float(got[f"fd_ff_{a}_n"]) for a in "ned"] == [13, 14, 15]
+    assert [float(got[f"tau_est_{a}_nm"]) for a in "xyz"] == [16, 17, 18]
+    assert [float(got[f"fd_true_{a}_n"]) for a in "ned"] == [19, 20, 21]
+
+
+def test_report_has_design_keys():
+    legs = {"return": runlog.LegMetrics(0.034, 0.09, 1.0, 3.0, 150)}
+    report = runlog.build_report("jet_roundtrip", "map", legs, False, None, world="jet")
+    assert list(report)[:5] == ["mission", "return_mode", "aborted", "abort_reason", "legs"]
+    assert report["legs"] == {"return": {"rmse_m": 0.034, "max_error_m": 0.09, "speed_m_s": 1.0, "duration_s": 3.0,
+                                         "samples": 150}}
+    assert report["world"] == "jet"
 
 
 @pytest.mark.parametrize("content, needle", [
