@@ -67,15 +67,23 @@ TICK_S = 0.02
 TIME_MATCH_S = 1e-6
 """Two ticks line up when their times differ by less than this, s (times are multiples of 1 ms)."""
 
+INTERRUPTED_PREFIX = "interrupted"
+"""flight.fly's abort reason after Ctrl-C starts with this (the vehicle was landed)."""
+
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
 EXIT_NO_LINK = 3
 EXIT_ABORTED = 4
 EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130
 
 
 class ExperimentError(Exception):
     """An experiment cannot go on; the message names the flight(s) and the problem."""
+
+
+class ExperimentInterrupted(ExperimentError):
+    """Ctrl-C: the flight in progress landed, no more flights; experiment.json holds what was flown."""
 
 
 class TickMismatchError(ExperimentError):
@@ -485,16 +493,35 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
         f"in {out_dir}")
     outcomes: list[FlightOutcome] = []
     wall0 = time.monotonic()
-    for i, plan in enumerate(plans, 1):
-        t0 = time.monotonic()
-        outcome = fly_one(plan, options, console)
-        outcomes.append(outcome)
-        ret = outcome.legs_rmse_m.get("return")
-        status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
-            f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
-        say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
-            f"({time.monotonic() - t0:.1f} s)")
-    data = build_experiment_json(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv)
+    stopped: str | None = None
+    try:
+        for i, plan in enumerate(plans, 1):
+            t0 = time.monotonic()
+            outcome = fly_one(plan, options, console)
+            outcomes.append(outcome)
+            ret = outcome.legs_rmse_m.get("return")
+            status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
+                f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
+            say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
+                f"({time.monotonic() - t0:.1f} s)")
+            if outcome.aborted and (outcome.abort_reason or "").startswith(INTERRUPTED_PREFIX):
+                stopped = "interrupted by the user"  # the flight landed; fly no more
+                break
+    except KeyboardInterrupt:
+        stopped = "interrupted by the user"
+    except BaseException as exc:
+        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv,
+                       f"{type(exc).__name__}: {exc}")
+        raise
+    if stopped is not None:
+        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, stopped)
+        raise ExperimentInterrupted(f"{stopped} after {len(outcomes)} of {len(plans)} flights; what was flown is in "
+                                    f"{out_dir / 'experiment.json'}")
+    try:
+        data = build_experiment_json(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv)
+    except ExperimentError as exc:  # e.g. a twin whose ticks do not line up: say so in the file too
+        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, str(exc))
+        raise
     runlog.write_json_atomic(out_dir / "experiment.json", data)
     plots: list[Path] = []
     if options.plots:
@@ -504,6 +531,22 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
         except Exception as exc:  # a picture must never cost the figures
             say(f"warning: plots not drawn: {type(exc).__name__}: {exc}")
     return ExperimentResult(out_dir, data, outcomes, plots)
+
+
+def _write_partial(mission: Mission, options: ExperimentOptions, outcomes: Sequence[FlightOutcome], out_dir: Path,
+                   wall_time_s: float, argv, reason: str) -> None:
+    """experiment.json of an experiment that stopped early, marked ``incomplete`` (best effort)."""
+    try:
+        data = build_experiment_json(mission, options, outcomes, out_dir, wall_time_s, argv)
+    except Exception as exc:  # e.g. a twin that does not line up: keep the flights' list at least
+        data = {"mission": mission.name, "world": options.world or mission.sitl.world, "repeats": options.repeats,
+                "flights": [{"run_dir": os.path.relpath(o.plan.run_dir, out_dir), "aborted": o.aborted}
+                            for o in outcomes], "figures_error": str(exc)}
+    data["incomplete"] = reason
+    try:
+        runlog.write_json_atomic(out_dir / "experiment.json", data)
+    except OSError:
+        pass
 
 
 # -- terminal summary --------------------------------------------------------------------------
@@ -659,6 +702,8 @@ def experiment_command(args: argparse.Namespace) -> int:
                                 plots=not args.no_plots, console=console)
     try:
         result = run_experiment(mission, options)
+    except ExperimentInterrupted as exc:
+        return _error(str(exc), EXIT_INTERRUPTED)
     except TickMismatchError as exc:
         return _error(str(exc), EXIT_INTERNAL)
     except ExperimentError as exc:
@@ -679,7 +724,7 @@ def experiment_command(args: argparse.Namespace) -> int:
 run = experiment_command
 """``gcs``'s name for the command (cli.py calls ``configure_parser`` and ``run``)."""
 
-__all__ = ["ExperimentOptions", "ExperimentResult", "ExperimentError", "TickMismatchError", "FlightPlan",
+__all__ = ["ExperimentOptions", "ExperimentResult", "ExperimentError", "ExperimentInterrupted", "TickMismatchError", "FlightPlan",
            "run_experiment", "plan_flights", "wind_rmse_m", "leg_rmse_m", "summary_stats", "reduction_pct",
            "build_experiment_json", "print_summary", "configure_parser", "add_parser", "experiment_command", "run",
            "slow_mission", "STILL_WORLD"]

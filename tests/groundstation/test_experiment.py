@@ -128,10 +128,11 @@ class FakeFly:
     """Writes a flight.csv whose return error is (STILL_X, WIND_E (1 + seed/10), 0) in wind and
     (STILL_X, 0, 0) in still air; the slow mission (return speed 0.1) halves the wind part."""
 
-    def __init__(self, abort=None, shift_twin_ticks=False):
+    def __init__(self, abort=None, shift_twin_ticks=False, abort_reason="tracking error"):
         self.calls = []
         self.abort = abort  # (world, variant, seed) to abort
         self.shift_twin_ticks = shift_twin_ticks
+        self.abort_reason = abort_reason
 
     def __call__(self, mission, options):
         world, seed, mode = mission.sitl.world, mission.sitl.seed, mission.return_leg.mode
@@ -146,7 +147,7 @@ class FakeFly:
             ("takeoff", [(0, 0, 0.2)] * 5), ("outbound", [(0, OUTBOUND_E_M + out_wind, 0)] * OUT_TICKS),
             ("hold", [(0, 0, 0)] * 3), ("return", [(STILL_X_M[mode], wind, 0)] * ret_ticks), ("land", [(0, 0, 0)] * 4)])
         aborted = self.abort == (world, mode, seed)
-        return _FakeResult(run_dir, {}, aborted, "tracking error" if aborted else None, 1.0, 0.1, 31)
+        return _FakeResult(run_dir, {}, aborted, self.abort_reason if aborted else None, 1.0, 0.1, 31)
 
 
 def expected_return_rmse(mode: str, seed: int, slow: bool = False) -> float:
@@ -280,6 +281,23 @@ def test_misaligned_twin_fails_clearly(tmp_path):
         run_experiment(load_mission(JET_MISSION), ExperimentOptions(
             repeats=1, variants=("baseline",), out_dir=tmp_path, fly=FakeFly(shift_twin_ticks=True), quiet=True,
             plots=False, slow_comparison=False))
+    data = json.loads((tmp_path / "experiment.json").read_text())
+    assert "has 7 ticks" in data["incomplete"] and len(data["flights"]) == 2
+
+
+def test_ctrl_c_lands_the_flight_and_stops_the_experiment(tmp_path):
+    from groundstation.app.experiment import ExperimentInterrupted
+
+    fake = FakeFly(abort=("jet", "map", 1), abort_reason="interrupted by the user (Ctrl-C)")
+    with pytest.raises(ExperimentInterrupted, match=r"after 3 of 8 flights"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+            repeats=2, variants=("baseline", "map"), out_dir=tmp_path, fly=fake, quiet=True, plots=False,
+            slow_comparison=False))
+    assert len(fake.calls) == 3  # baseline seed 1, its twin, map seed 1 (interrupted): no twin, no more
+    data = json.loads((tmp_path / "experiment.json").read_text())
+    assert data["incomplete"] == "interrupted by the user"
+    assert data["aborted_flights"] == ["jet/map/seed1"]
+    assert data["variants"]["baseline"]["seeds"] == [1] and data["variants"]["map"]["seeds"] == []
 
 
 def test_still_world_mission_twins_get_their_own_directories(tmp_path):
