@@ -488,6 +488,9 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
     if options.slow_comparison:
         write_slow_mission_file(mission, out_dir / "slow" / f"{slow_mission(mission).name}.yaml")
     plans = plan_flights(mission, options, out_dir)
+    if not options.lockstep:
+        say("warning: without --lockstep a flight and its still-air twin may not tick in step; the wind-induced "
+            "figures then stop the experiment with an error")
     say(f"experiment {mission.name}: {len(plans)} flights ({len(options.variants)} variants x {options.repeats} "
         f"repeats, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
         f"in {out_dir}")
