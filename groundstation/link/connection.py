@@ -431,16 +431,10 @@ class Connection:
                 data = self._receive_frames(data, out)
                 if not data:
                     continue
-            msgs = mav.parse_buffer(data)
+            msgs = mav.parse_buffer(data)  # every complete frame buffered; a partial one waits for more bytes
             if msgs:
                 for m in msgs:
                     self._accept(m, out)
-        # a stream transport may leave complete frames buffered in the parser
-        while True:
-            m = mav.parse_char(b"")
-            if m is None:
-                break
-            self._accept(m, out)
         return out
 
     def _receive_frames(self, data: bytes, out: list) -> bytes:

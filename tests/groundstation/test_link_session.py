@@ -54,6 +54,24 @@ def test_messages_cross_the_pipe_as_mavlink2_with_our_ids():
     assert gcs.stats.packets_sent == 1 and vehicle.stats.packets_received == 1
 
 
+@pytest.mark.parametrize("decode_only", [False, True], ids=["all", "decode_ids"])
+def test_a_byte_stream_cut_anywhere_yields_every_message_once(decode_only):
+    # TCP and serial deliver bytes, not frames: chunks end mid-frame and hold several frames
+    gcs, vehicle = pair()
+    if decode_only:
+        gcs.decode_ids = frozenset({mavlink2.MAVLINK_MSG_ID_ATTITUDE})
+    for i in range(5):
+        vehicle.send(vehicle.mav.attitude_encode(i, 0.1 * i, 0, 0, 0, 0, 0))
+    stream = b"".join(gcs.transport._inbox)
+    gcs.transport._inbox.clear()
+    got = []
+    for start in range(0, len(stream), 23):  # 23 bytes: never a frame boundary (ATTITUDE frames are 40)
+        gcs.transport._inbox.append(stream[start:start + 23])
+        got += gcs.receive()
+    assert [m.time_boot_ms for m in got] == [0, 1, 2, 3, 4]
+    assert gcs.stats.packets_lost == 0 and gcs.stats.bad_data == 0
+
+
 def test_sequence_gaps_count_as_lost_packets():
     gcs, vehicle = pair()
     for i in range(4):
