@@ -52,7 +52,8 @@ URL_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 
 
 FAST_DECODE_TYPES = ("LOCAL_POSITION_NED", "ATTITUDE_QUATERNION", "HIGHRES_IMU", "DEBUG_VECT", "EXTENDED_SYS_STATE")
-"""The telemetry of every control tick (seven frames of a 20 ms bundle), decoded by ``FastDecoder``
+"""The telemetry of every control tick (six frames of a 20 ms bundle: one position, one attitude, two
+IMU samples, DEBUG_VECT TAU_D and TRUE_FD; EXTENDED_SYS_STATE at 5 Hz), decoded by ``FastDecoder``
 instead of pymavlink's generic decoder (a third of the cost; same fields, same checks)."""
 
 
