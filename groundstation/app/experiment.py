@@ -36,8 +36,6 @@ cores), each SITL on its own free ports (``flight.fly`` chooses them).
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import os
 import platform
 import shlex
@@ -421,22 +419,14 @@ class _NullDisplay:
 
 
 def make_out_dir(mission: Mission, options: ExperimentOptions) -> Path:
+    """``--out DIR`` (created if needed) or a new ``runs/<UTC time>-<mission>-experiment/``."""
     if options.out_dir is not None:
         out = Path(options.out_dir)
         out.mkdir(parents=True, exist_ok=True)
         return out
-    from groundstation.app.flight import utc_stamp
-    root = Path(options.runs_root)
-    root.mkdir(parents=True, exist_ok=True)
-    base = f"{utc_stamp()}-{mission.name}-experiment"
-    for i in range(1, 1000):
-        out = root / (base if i == 1 else f"{base}-{i}")
-        try:
-            out.mkdir()
-            return out
-        except FileExistsError:
-            continue
-    raise OSError(f"{root}: cannot create an experiment directory for {base}")
+    from groundstation.app.flight import new_run_dir
+
+    return new_run_dir(options.runs_root, f"{mission.name}-experiment")
 
 
 def fly_one(plan: FlightPlan, options: ExperimentOptions, console) -> FlightOutcome:

@@ -103,10 +103,10 @@ AIRFRAME_MISMATCH = 0.05
 FORCE_DISARM_MAGIC = 21196.0
 """MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm (PX4, ArduPilot)."""
 WARN_TRACKING_FRACTION = 0.75
+"""A tracking error above this fraction of the limit is shown as a warning."""
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
 MIN_TICK_RATE_FRACTION = 0.9
 """Warn before take-off when the vehicle's positions come at less than this fraction of 50 Hz."""
-"""A tracking error above this fraction of the limit is shown as a warning."""
 
 
 @dataclass(frozen=True)
@@ -170,9 +170,14 @@ def make_run_dir(mission: Mission, options: FlyOptions) -> Path:
         run_dir = Path(options.out_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         return run_dir
-    root = Path(options.runs_root)
+    return new_run_dir(options.runs_root, mission.name)
+
+
+def new_run_dir(root: str | os.PathLike, name: str) -> Path:
+    """A new, empty ``root/<UTC time>-<name>/`` (``-2``, ``-3``... appended when taken)."""
+    root = Path(root)
     root.mkdir(parents=True, exist_ok=True)
-    base = f"{utc_stamp()}-{mission.name}"
+    base = f"{utc_stamp()}-{name}"
     for i in range(1, 1000):
         run_dir = root / (base if i == 1 else f"{base}-{i}")
         try:
@@ -486,7 +491,7 @@ class FlightRunner:
 
         if phase == "outbound" and self.stage == "fly":
             self.dmap.append(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, tau_filt)
-            self._maybe_save_map(t)
+            self._maybe_save_map()
         elif phase == "hold" and self._map_meta.get("complete") is False and len(self.dmap):
             self._map_meta["complete"] = True
             self._save_map()
@@ -641,7 +646,7 @@ class FlightRunner:
             fd_est, fd_ff if fd_ff is not None else (0.0, 0.0, 0.0),
             tau if tau is not None else (0.0, 0.0, 0.0), s.true_fd_ned_n))
 
-    def _maybe_save_map(self, t: float) -> None:
+    def _maybe_save_map(self) -> None:
         now = time.monotonic()
         if now - self._map_saved_wall_s >= MAP_SAVE_PERIOD_S:
             self._save_map()
@@ -730,8 +735,11 @@ class FlightRunner:
 
 
 def _connect_and_prepare(session: Session, telemetry: Telemetry, mission: Mission, profile: AutopilotProfile,
-                         url: str, timeout_s: float, sitl: SitlProcess | None, say) -> list[str]:
-    """Wait for the vehicle, ask for the streams, set the profile's parameters. Returns warnings."""
+                         url: str, timeout_s: float, sitl: SitlProcess | None,
+                         say) -> tuple[list[str], dict[str, float]]:
+    """Wait for the vehicle, ask for the streams, set the profile's parameters.
+
+    Returns the warnings and the airframe parameters the vehicle published (name -> value)."""
     warnings: list[str] = []
     deadline = time.monotonic() + timeout_s
     while session.vehicle.heartbeats == 0:
@@ -863,7 +871,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     report = _write_report(run_dir, mission, runner, options, runner.aborted, runner.abort_reason, connection,
                            sitl, wall_start)
     if options.write_plots:
-        _write_plots(run_dir, runner.warnings, say)
+        _write_plots(run_dir, say)
     return FlightResult(run_dir, report, runner.aborted, runner.abort_reason, runner.vehicle_time_s,
                         runner.wall_time_s, runner.ticks)
 
@@ -900,11 +908,7 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
         "route_ned_m": [list(p) for p in mission.route.points_ned_m],
         "map": {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
                 "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s,
-        "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
-                      "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
-                      "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
                 "samples": len(runner.dmap) if runner is not None else 0},
-        "lookahead_s": mission.map.lookahead_s,
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
                       "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
@@ -932,14 +936,12 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
     return report
 
 
-def _write_plots(run_dir: Path, warnings: list[str], say) -> None:
+def _write_plots(run_dir: Path, say) -> None:
+    """Draw plots/ after the flight's files are safe (what a figure cannot show is noted in it)."""
+    from groundstation.app import plots
+
     try:
-        from groundstation.app import plots
-    except ImportError:  # pragma: no cover
-        return
-    notes: list[str] = []
-    try:
-        plots.write_plots(run_dir, notes)
+        plots.write_plots(run_dir)
     except KeyboardInterrupt:
         say("plots skipped (interrupted); `gcs report RUN_DIR` draws them")
     except Exception as exc:  # a plot must never cost the flight's files
