@@ -165,9 +165,9 @@ def test_unsteady_jet_drops_to_thirty_percent_in_the_hold():
     jet = w.wind.components[0]
     assert jet.time_profile.kind == "step"
     at = jet.time_profile.at_s
-    # Default mission from spawn [0,0,0]: takeoff 8.5 s, outbound 2.5 m at 0.1 m/s 25.1 s, hold 2 s
-    # -> hold 33.6-35.6 s after arming, plus ~0.6 s of streaming/mode/arm before: 34.2-36.2 s.
-    assert 34.2 < at < 36.2
+    # Default mission spawned below A: takeoff 5.6 s, outbound 2.5 m at 0.1 m/s 25.1 s, hold 2 s
+    # -> hold 30.7-32.7 s after arming, plus ~0.56 s of streaming/mode/arm before: 31.3-33.3 s.
+    assert 31.3 < at < 33.3
     before = speed(w.wind.velocity_ned_m_s(at - 1.0, (0.0, 0.0, -1.0)))
     after = speed(w.wind.velocity_ned_m_s(at + 1.0, (0.0, 0.0, -1.0)))
     assert after == pytest.approx(0.3 * before)
