@@ -435,8 +435,9 @@ class ReturnForceEstimator:
         recorded_force_ned_n : the record at the feed-forward's query point (the look-ahead
             point), ``None`` if the map has none there.
         recorded_here_ned_n : the record at the vehicle's own position, where the live estimate
-            is measured (``None``: none there, counts as zero); ``"same"`` (default): the vehicle
-            is at the query point (no look-ahead).
+            is measured (``None``: none there, counts as zero; ignored when
+            ``recorded_force_ned_n`` is ``None``); ``"same"`` (default): the vehicle is at the
+            query point (no look-ahead).
         """
         raw = _vec3(raw_force_ned_n, "ReturnForceEstimator.update()", "raw_force_ned_n")
         has_record = recorded_force_ned_n is not None
@@ -447,7 +448,9 @@ class ReturnForceEstimator:
                 raise EstimationError(f"ReturnForceEstimator.update(): recorded_here_ned_n must be 3 numbers, "
                                       f"None or 'same', got {recorded_here_ned_n!r}")
             here = rec
-        elif recorded_here_ned_n is None:
+        elif recorded_here_ned_n is None or not has_record:
+            # no record ahead: nothing is fed forward, so the residual is the live estimate
+            # itself (the plain low-pass fallback), whatever the record holds at the vehicle
             here = np.zeros(3)
         else:
             here = _vec3(recorded_here_ned_n, "ReturnForceEstimator.update()", "recorded_here_ned_n")

@@ -345,3 +345,18 @@ def test_bias_estimate_ignores_the_disturbance_and_the_thrust_error():
         v, q, thrust_n, a_meas = _consistent_imu(0.02 * k, np.zeros(3), bias)
         est2.update(a_meas, q, thrust_n * 1.1, v)  # 10 % thrust error
     assert np.allclose(est2.accel_bias_frd_m_s2, bias, atol=0.003)
+
+
+def test_miss_ahead_falls_back_to_the_live_low_pass_even_with_a_record_here():
+    # Nothing recorded at the look-ahead point: nothing is fed forward and the estimate is the
+    # plain low-pass of the live one (the class's promise). Subtracting the record here from
+    # the residual would then leave the estimate short by that record, for as long as the miss.
+    rec_here = np.array([0.2, 0.0, -0.1])
+    live = np.array([0.25, 0.05, -0.1])
+    est = ReturnForceEstimator(cutoff_hz=0.5, dt_s=0.02)
+    plain = LowPassFilter(0.5, 0.02)
+    for _ in range(300):
+        out = est.update(live, None, rec_here)
+        want = plain.update(live)
+        assert np.allclose(out, want, atol=1e-12)
+    assert np.allclose(out, live, atol=1e-6)
