@@ -60,8 +60,6 @@ DEFAULT_FIRST_SEED = 1
 """Repeat i (0-based) flies seed DEFAULT_FIRST_SEED + i, so the issue's 'repeat i uses seed i'."""
 SLOW_VARIANTS = ("pd", "baseline")
 """The paper's first comparison: the PD controller against PD + the live estimate."""
-TICK_S = 0.02
-"""Control period of a flight, s (flight.TICK_S)."""
 TIME_MATCH_S = 1e-6
 """Two ticks line up when their times differ by less than this, s (times are multiples of 1 ms)."""
 
