@@ -339,7 +339,7 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
         slow = slow_mission(mission)
         sv, sflights = _pair_figures(outcomes, "slow", SLOW_VARIANTS, seeds)
         pd_ret, bl_ret = _mean(sv, "pd", "return_rmse_m"), _mean(sv, "baseline", "return_rmse_m")
-        pd_out, bl_out = _mean(sv, "pd", "return_wind_rmse_m"), _mean(sv, "baseline", "return_wind_rmse_m")
+        pd_wind, bl_wind = _mean(sv, "pd", "return_wind_rmse_m"), _mean(sv, "baseline", "return_wind_rmse_m")
         data["slow_comparison"] = {
             "what": "the paper's first comparison (section IV.C.1): pd against baseline on a slow leg through the "
                     "flow; the mission's return is flown at the outbound's speed, in pd and in baseline (every "
@@ -349,7 +349,7 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
             "speed_m_s": slow.return_leg.speed_m_s,
             "variants": sv,
             "reduction_pct": {"baseline_vs_pd": reduction_pct(bl_ret, pd_ret),
-                              "wind_baseline_vs_pd": reduction_pct(bl_out, pd_out)},
+                              "wind_baseline_vs_pd": reduction_pct(bl_wind, pd_wind)},
             "flights": sflights,
         }
     data["seeds"] = seeds
