@@ -16,6 +16,8 @@ from typing import Mapping, Sequence
 import numpy as np
 from matplotlib.figure import Figure
 
+from groundstation.app.experiment import _words
+from groundstation.app.flight import TICK_S
 from groundstation.app.plots import PHASE_COLOURS
 
 DPI = 110
@@ -27,10 +29,6 @@ def _save(fig: Figure, path: Path) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=DPI)
     return path
-
-
-def _words(reduction_pct: float) -> str:
-    return f"{abs(reduction_pct):.0f} % {'lower' if reduction_pct >= 0 else 'higher'}"
 
 
 def plot_return_rmse(data: Mapping, path: Path) -> Path:
@@ -72,7 +70,7 @@ def _return_span(table) -> tuple[float, float] | None:
     if len(i) == 0:
         return None
     t = table.columns["t_s"]
-    return float(t[i[0]]), float(t[i[-1]] + 0.02)
+    return float(t[i[0]]), float(t[i[-1]] + TICK_S)  # to the end of the last return tick
 
 
 def plot_error_vs_time(data: Mapping, outcomes: Sequence, path: Path) -> Path | None:
