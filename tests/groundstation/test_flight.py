@@ -182,8 +182,18 @@ def test_oracle_needs_the_simulators_truth(tmp_path):
 
 
 def test_oracle_uses_the_truth(tmp_path):
-    result, _ = run(tmp_path, mission(**{"return.mode": "oracle"}))
-    assert not result.aborted and result.report["return_mode"] == "oracle"
+    # The band pushes north only. The oracle cancels the true force at once, so on the return its
+    # north error is only the inner loop's lag; baseline cancels a low-passed estimate (it lags by
+    # the filter as well) and pd nothing. An oracle that read anything but TRUE_FD would tie one
+    # of them.
+    def north_max(mode):
+        result, _ = run(tmp_path, mission(**{"return.mode": mode}), name=mode)
+        assert not result.aborted and result.report["return_mode"] == mode
+        return max(abs(float(r["pos_n_m"]) - float(r["ref_n_m"])) for r in rows(result.run_dir)
+                   if r["phase"] == "return")
+
+    oracle, baseline, pd = north_max("oracle"), north_max("baseline"), north_max("pd")
+    assert oracle < 0.5 * baseline and oracle < 0.1 * pd
 
 
 def test_no_heartbeat_exits_3(tmp_path, capsys):
