@@ -356,10 +356,11 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     data["speeds_m_s"] = {"outbound": mission.outbound.speed_m_s, "return": mission.return_leg.speed_m_s}
     data["lookahead_s"] = mission.map.lookahead_s
     data["map"] = {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
-                   "lookahead_s": mission.map.lookahead_s}
+                   "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s}
     data["estimator"] = {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                          "torque_cutoff_hz": mission.estimator.torque_cutoff_hz,
-                         "residual_cutoff_hz": mission.estimator.residual_cutoff_hz}
+                         "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
+                         "bias_cutoff_hz": mission.estimator.bias_cutoff_hz}
     data["controller"] = {"kp_s2": list(mission.controller.kp_s2), "kd_s": list(mission.controller.kd_s),
                           "max_tilt_deg": mission.controller.max_tilt_deg}
     data["route_ned_m"] = [list(p) for p in mission.route.points_ned_m]

@@ -234,7 +234,11 @@ def test_extras_and_commands(fake_run):
     data = result.data
     assert data["seeds"] == [1, 2]
     assert data["speeds_m_s"] == {"outbound": 0.1, "return": 1.0}
-    assert data["lookahead_s"] == load_mission(JET_MISSION).map.lookahead_s
+    jet = load_mission(JET_MISSION)
+    assert data["lookahead_s"] == jet.map.lookahead_s
+    # every setting that changes the figures is recorded, as in each flight's report.json
+    assert data["map"]["vertical_lookahead_s"] == jet.map.vertical_lookahead_s
+    assert data["estimator"]["bias_cutoff_hz"] == jet.estimator.bias_cutoff_hz
     assert data["aborted_flights"] == []
     f = next(f for f in data["flights"] if f["world"] == "jet" and f["variant"] == "map" and f["seed"] == 2)
     assert f["run_dir"] == "jet/map/seed2"
