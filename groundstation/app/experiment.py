@@ -220,6 +220,13 @@ def write_slow_mission_file(mission: Mission, path: Path) -> str:
     return str(path)
 
 
+def world_dir_name(world: str) -> str:
+    """The run-directory name of a world: its name, or a world file's stem (``my/gusts.yaml`` ->
+    ``gusts``), never a path; ``slow`` is reserved for the slow comparison's tree."""
+    name = Path(world).stem if ("/" in world or "\\" in world or world.endswith((".yaml", ".yml"))) else world
+    return f"world_{name}" if name == "slow" else name
+
+
 def plan_flights(mission: Mission, options: ExperimentOptions, out_dir: Path) -> list[FlightPlan]:
     """Every flight of the experiment, in flying order: per seed, per variant, the flight and
     then its twin (so an interrupted experiment leaves complete pairs), then the slow set."""
@@ -227,13 +234,14 @@ def plan_flights(mission: Mission, options: ExperimentOptions, out_dir: Path) ->
     seeds = [options.first_seed + i for i in range(options.repeats)]
     plans: list[FlightPlan] = []
 
-    twin_dir = STILL_WORLD if world != STILL_WORLD else f"{STILL_WORLD}_twin"
+    world_dir = world_dir_name(world)
+    twin_dir = STILL_WORLD if world_dir != STILL_WORLD else f"{STILL_WORLD}_twin"
 
     def add(group: str, m: Mission, mission_file: str, base: Path, variants: Sequence[str]) -> None:
         for seed in seeds:
             for variant in variants:
                 mv = m.with_return_mode(variant).with_sitl(world, seed)
-                plans.append(FlightPlan(group, variant, seed, world, False, base / world / variant / f"seed{seed}",
+                plans.append(FlightPlan(group, variant, seed, world, False, base / world_dir / variant / f"seed{seed}",
                                         mv, mission_file))
                 plans.append(FlightPlan(group, variant, seed, STILL_WORLD, True,
                                         base / twin_dir / variant / f"seed{seed}", mv.with_sitl(STILL_WORLD, seed),

@@ -338,3 +338,22 @@ def test_cli_bad_mission_exit_2(tmp_path, capsys):
     bad.write_text("name: x\nroute: {a_ned_m: [0, 0, -1], b_ned_m: [0, 1, -1]}\nreturn: {speed_m_s: -1}\n")
     assert cli.main(["experiment", str(bad), "--sitl"]) == 2
     assert f"{bad}: return.speed_m_s: must be > 0" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("world, expected", [
+    ("jet", "jet"),
+    ("worlds/gusty_hall.yaml", "gusty_hall"),
+    ("/abs/path/to/jet2.yml", "jet2"),
+    ("slow", "world_slow"),  # the slow comparison owns DIR/slow/
+])
+def test_world_directory_is_a_name_never_a_path(world, expected):
+    assert experiment.world_dir_name(world) == expected
+
+
+def test_flights_of_a_world_file_live_under_its_stem(tmp_path):
+    mission = load_mission(JET_MISSION)
+    options = ExperimentOptions(repeats=1, variants=("baseline",), world="some/dir/gusty_hall.yaml",
+                                slow_comparison=False)
+    plans = experiment.plan_flights(mission, options, tmp_path)
+    assert [p.run_dir.relative_to(tmp_path).parts[0] for p in plans] == ["gusty_hall", "still"]
+    assert plans[0].world == "some/dir/gusty_hall.yaml"  # the SITL still gets the file's path
