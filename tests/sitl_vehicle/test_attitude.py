@@ -13,6 +13,8 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
+from offboard import arm_in_offboard
+
 TAU_XY = 0.1
 TAU_Z = 0.4
 LEVEL = (1.0, 0.0, 0.0, 0.0)
@@ -110,11 +112,7 @@ def _hover_sim():
     params = load_params()
     sim = Simulator(params, load_world("still"), seed=3)
     hover = params.weight_n / params.max_thrust_total_n
-    for _ in range(6):
-        sim.set_attitude_target(LEVEL, 0.0)
-        for _ in range(10):
-            sim.step()
-    assert sim.set_mode(6).accepted and sim.arm(True).accepted
+    arm_in_offboard(sim, setpoints=6)
     for _ in range(150):
         s = sim.snapshot()
         up_accel = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]     # m/s^2, PD to z = -1 m

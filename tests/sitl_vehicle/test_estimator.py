@@ -14,6 +14,8 @@ from sitl_vehicle.physics.rotation import quat_from_euler, rotate_ned_to_frd
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
+from offboard import arm_in_offboard
+
 PARAMS = load_params()
 GAINS = OnboardGains.from_motor_time_constant(PARAMS.motor_time_constant_s)
 W_A = GAINS.att_est_bandwidth_rad_s
@@ -126,11 +128,7 @@ def test_hover_with_an_injected_accel_bias_leaves_no_velocity_offset():
     sim._imu.accel_bias_frd_m_s2[0] = BIAS             # white-box: the only way to inject it
     level = (1.0, 0.0, 0.0, 0.0)
     hover = params.weight_n / params.max_thrust_total_n
-    for _ in range(5):
-        sim.set_attitude_target(level, 0.0)
-        for _ in range(10):
-            sim.step()
-    assert sim.set_mode(6).accepted and sim.arm(True).accepted
+    arm_in_offboard(sim, setpoints=5)
     err = ([], [], [])
     bias_x = []
     for k in range(1000):                              # 20 s at 50 Hz, the last 10 s measured

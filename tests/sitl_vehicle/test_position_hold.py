@@ -13,6 +13,8 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world, parse_world
 from sitl_vehicle.simulator import Simulator
 
+from offboard import arm_in_offboard
+
 PARAMS = load_params()
 GAINS = OnboardGains.from_motor_time_constant(PARAMS.motor_time_constant_s)
 
@@ -85,11 +87,7 @@ def test_loiter_holds_position_in_wind_after_offboard():
     sim = Simulator(PARAMS, breeze, seed=8)
     level = (1.0, 0.0, 0.0, 0.0)
     hover = PARAMS.weight_n / PARAMS.max_thrust_total_n
-    for _ in range(5):
-        sim.set_attitude_target(level, 0.0)
-        for _ in range(10):
-            sim.step()
-    assert sim.set_mode(6).accepted and sim.arm(True).accepted
+    arm_in_offboard(sim, setpoints=5)
     for _ in range(100):
         s = sim.snapshot()
         up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]

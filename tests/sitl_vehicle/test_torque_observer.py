@@ -11,6 +11,8 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
+from offboard import arm_in_offboard
+
 J = (1.5e-4, 1.5e-4, 2.8e-4)
 DT = 0.002
 
@@ -103,11 +105,7 @@ def test_constant_torque_injected_in_the_dynamics_is_recovered_within_5_percent(
     sim = Simulator(params, load_world("still"), seed=5, wrap_dynamics=wrap)
     hover = params.weight_n / params.max_thrust_total_n
     level = (1.0, 0.0, 0.0, 0.0)
-    for _ in range(6):
-        sim.set_attitude_target(level, 0.0)
-        for _ in range(10):
-            sim.step()
-    assert sim.set_mode(6).accepted and sim.arm(True).accepted
+    arm_in_offboard(sim, setpoints=6)
 
     def fly(ticks):
         est, true_aero = [], []
