@@ -264,6 +264,7 @@ class FlightOutcome:
     vehicle_time_s: float
     wall_time_s: float
     table: runlog.FlightTable | None = field(default=None, repr=False)
+    rotor_drag_1_s: float | None = None  # what the flight's map lookup used (report.json vehicle)
 
 
 @dataclass
@@ -363,6 +364,8 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     data["seeds"] = seeds
     data["speeds_m_s"] = {"outbound": mission.outbound.speed_m_s, "return": mission.return_leg.speed_m_s}
     data["lookahead_s"] = mission.map.lookahead_s
+    drags = sorted({o.rotor_drag_1_s for o in outcomes if o.rotor_drag_1_s is not None})
+    data["rotor_drag_1_s"] = drags[0] if len(drags) == 1 else drags or None
     data["map"] = {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
                    "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s}
     data["estimator"] = {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
@@ -453,8 +456,10 @@ def fly_one(plan: FlightPlan, options: ExperimentOptions, console) -> FlightOutc
         legs = {leg: leg_rmse_m(table, leg) for leg in runlog.LEGS}
     except runlog.RunFileError:
         table = None
+    report = result.report if isinstance(getattr(result, "report", None), dict) else {}
+    drag = (report.get("vehicle") or {}).get("rotor_drag_1_s")
     return FlightOutcome(plan, bool(result.aborted), result.abort_reason, legs, float(result.vehicle_time_s),
-                         float(result.wall_time_s), table)
+                         float(result.wall_time_s), table, drag)
 
 
 def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOptions(),

@@ -46,7 +46,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink2
 
 from groundstation.app import runlog
-from groundstation.app.mission import Mission, controller_gains
+from groundstation.app.mission import ROTOR_DRAG_MAX_1_S, Mission, controller_gains
 from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port
 from groundstation.app.status import FlightStatus, LinkHealth
 from groundstation.link.connection import Connection, LinkError, PymavlinkTransport, load_signing_key
@@ -474,10 +474,13 @@ class FlightRunner:
                 if self.feed_forward is None:
                     mp = self.mission.map
                     self.feed_forward = MapFeedForward(self.dmap, mp.lookup, mp.k, mp.max_distance_m,
-                                                       mp.lookahead_s, mp.vertical_lookahead_s)
-                hit = self.feed_forward.lookup_at(t, s.pos_ned_m, self.reference)
+                                                       mp.lookahead_s, mp.vertical_lookahead_s,
+                                                       rotor_drag_1_s=self.mission.vehicle.rotor_drag_1_s or 0.0,
+                                                       mass_kg=self.mission.vehicle.mass_kg)
+                # the record moved to the velocity the vehicle will have there, and has here
+                hit = self.feed_forward.lookup_at(t, s.pos_ned_m, self.reference, s.vel_ned_m_s)
                 fd_ff = None if hit is None else hit.force_ned_n
-                here = self.feed_forward.lookup_here(s.pos_ned_m)  # the residual's reference point
+                here = self.feed_forward.lookup_here(s.pos_ned_m, s.vel_ned_m_s)  # the residual's reference
                 fd_used = self.return_est.update(fd_raw, fd_ff, None if here is None else here.force_ned_n)
             else:  # oracle
                 if s.true_fd_ned_n is None:
@@ -766,7 +769,8 @@ def _connect_and_prepare(session: Session, telemetry: Telemetry, mission: Missio
                             f"{result_name(pending.result)}")
     for change in prepare_params(session, profile):
         say(f"parameter {change}")
-    airframe = session.read_params(AIRFRAME_PARAMS, AIRFRAME_PARAMS_TIMEOUT_S)
+    names = AIRFRAME_PARAMS + ((profile.rotor_drag_param,) if profile.rotor_drag_param else ())
+    airframe = session.read_params(names, AIRFRAME_PARAMS_TIMEOUT_S)
     v = mission.vehicle
     for name, ours, what in (("VEH_MASS_KG", v.mass_kg, "vehicle.mass_kg"),
                              ("VEH_THR_MAX_N", v.max_thrust_n, "vehicle.max_thrust_n")):
@@ -808,6 +812,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     connection: Connection | None = None
     runner: FlightRunner | None = None
     display = None
+    drag_source = None
     wall_start = time.monotonic()
     try:
         if options.sitl:
@@ -838,6 +843,9 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
             if mission.vehicle.motor_time_constant_s is None and "VEH_MOT_TAU_S" in airframe:
                 mission = replace(mission, vehicle=replace(mission.vehicle,
                                                            motor_time_constant_s=airframe["VEH_MOT_TAU_S"]))
+            mission, drag_source, drag_warning = _rotor_drag(mission, profile, airframe)
+            if drag_warning:
+                warnings.append(drag_warning)
         except (CommandError, ParamError) as exc:
             raise _SetupRefused(str(exc)) from None
         runner = FlightRunner(mission, session, telemetry, profile, run_dir, _fallback_display(), say,
@@ -850,7 +858,8 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         display.start()
         runner.run()
     except _SetupRefused as exc:
-        report = _write_report(run_dir, mission, None, options, True, str(exc), connection, sitl, wall_start)
+        report = _write_report(run_dir, mission, None, options, True, str(exc), connection, sitl, wall_start,
+                               drag_source)
         _finish(connection, sitl)
         return FlightResult(run_dir, report, True, str(exc), 0.0, 0.0, 0)
     except BaseException as exc:
@@ -861,7 +870,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         if runner is not None:  # a bug mid-flight: keep what was flown
             try:
                 _write_report(run_dir, mission, runner, options, True, f"internal error: {type(exc).__name__}: {exc}",
-                              connection, sitl, wall_start)
+                              connection, sitl, wall_start, drag_source)
             except Exception:
                 pass
         raise
@@ -869,11 +878,33 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         display.stop(runner.final_status())
     _finish(connection, sitl)
     report = _write_report(run_dir, mission, runner, options, runner.aborted, runner.abort_reason, connection,
-                           sitl, wall_start)
+                           sitl, wall_start, drag_source)
     if options.write_plots:
         _write_plots(run_dir, say)
     return FlightResult(run_dir, report, runner.aborted, runner.abort_reason, runner.vehicle_time_s,
                         runner.wall_time_s, runner.ticks)
+
+
+def _rotor_drag(mission: Mission, profile: AutopilotProfile, airframe: dict[str, float]):
+    """The rotor momentum-drag coefficient the return's map lookup uses (1/s): the mission's
+    ``vehicle.rotor_drag_1_s``, else the autopilot's own parameter (PX4 ``EKF2_MCOEF``, ArduPilot
+    ``EK3_DRAG_MCOEF``), else 0 (the record fed forward at the speed it was taken at).
+    Returns ``(mission with it set, where it came from, a warning or None)``."""
+    v = mission.vehicle
+    if v.rotor_drag_1_s is not None:
+        return mission, "mission vehicle.rotor_drag_1_s", None
+    name = profile.rotor_drag_param
+    value = airframe.get(name) if name else None
+    warning = None
+    if value is None or not (math.isfinite(value) and 0.0 <= value <= ROTOR_DRAG_MAX_1_S):
+        if mission.return_leg.mode == "map":
+            what = f"no usable {name}" if name else "no rotor-drag parameter"
+            warning = (f"the vehicle reports {what}: the map is fed forward as recorded, not moved to the "
+                       "return's speed (set vehicle.rotor_drag_1_s in the mission)")
+        value, source = 0.0, "none"
+    else:
+        source = f"vehicle {name}"
+    return replace(mission, vehicle=replace(v, rotor_drag_1_s=float(value))), source, warning
 
 
 class _SetupRefused(Exception):
@@ -890,7 +921,7 @@ def _finish(connection: Connection | None, sitl: SitlProcess | None) -> None:
 
 def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, options: FlyOptions, aborted: bool,
                   reason: str | None, connection: Connection | None, sitl: SitlProcess | None,
-                  wall_start: float) -> dict:
+                  wall_start: float, rotor_drag_source: str | None = None) -> dict:
     legs: dict = {}
     csv_path = run_dir / "flight.csv"
     if csv_path.exists():
@@ -913,7 +944,8 @@ def _write_report(run_dir: Path, mission: Mission, runner: FlightRunner | None, 
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
                       "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
         "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n,
-                    "motor_time_constant_s": runner.motor_time_constant_s if runner is not None else None},
+                    "motor_time_constant_s": runner.motor_time_constant_s if runner is not None else None,
+                    "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source},
         "ticks": runner.ticks if runner is not None else 0,
         "vehicle_time_s": runner.vehicle_time_s if runner is not None else 0.0,
         "wall_time_s": runner.wall_time_s if runner is not None else time.monotonic() - wall_start,

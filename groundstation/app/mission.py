@@ -8,7 +8,9 @@ mission that leaves them out flies what docs/control.md derives.
 
 Beyond DESIGN's keys: ``vehicle.motor_time_constant_s`` (the motor lag the force estimate
 assumes; left out, the vehicle's VEH_MOT_TAU_S parameter when it has one, else the method's
-default), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
+default), ``vehicle.rotor_drag_1_s`` (the rotor momentum-drag coefficient that moves the record
+to the return's speed; left out, the autopilot's own parameter, PX4 ``EKF2_MCOEF`` or ArduPilot
+``EK3_DRAG_MCOEF``, else 0), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
 acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residual filter),
 ``estimator.bias_cutoff_hz`` (accelerometer-bias estimate; null turns it off),
 ``map.vertical_lookahead_s`` (look-ahead of the vertical force) and ``signing_key_file`` (MAVLink 2
@@ -38,6 +40,8 @@ LOOKUPS = dmap.LOOKUPS
 DEFAULT_CONNECTION = "udpin:127.0.0.1:14540"
 DEFAULT_MASS_KG = 0.154  # paper Table I
 DEFAULT_MAX_THRUST_N = 4.6  # paper Table I
+#: Largest accepted ``vehicle.rotor_drag_1_s``, 1/s: the range PX4 gives ``EKF2_MCOEF`` (0..1).
+ROTOR_DRAG_MAX_1_S = 1.0
 DEFAULT_GEOFENCE_MIN_NED_M = (-5.0, -5.0, -4.0)
 DEFAULT_GEOFENCE_MAX_NED_M = (5.0, 5.0, 0.5)
 """Default geofence, m NED: a 10 m x 10 m room up to 4 m; +0.5 m down leaves room for a floor below the origin."""
@@ -66,6 +70,7 @@ class VehicleSpec:
     mass_kg: float = DEFAULT_MASS_KG
     max_thrust_n: float = DEFAULT_MAX_THRUST_N  # normalized thrust = thrust_n / max_thrust_n
     motor_time_constant_s: float | None = None  # None: the vehicle's VEH_MOT_TAU_S, else the method's default
+    rotor_drag_1_s: float | None = None  # 1/s; None: the autopilot's drag parameter (profile), else 0
 
 
 @dataclass(frozen=True)
@@ -327,12 +332,14 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
     autopilot = c.choice(data.get("autopilot", "px4"), "autopilot", tuple(PROFILES))
 
     v = c.mapping(data.get("vehicle"), "vehicle")
-    c.only(v, "vehicle", ("mass_kg", "max_thrust_n", "motor_time_constant_s"))
+    c.only(v, "vehicle", ("mass_kg", "max_thrust_n", "motor_time_constant_s", "rotor_drag_1_s"))
     vehicle = VehicleSpec(
         mass_kg=c.number(v.get("mass_kg", DEFAULT_MASS_KG), "vehicle.mass_kg", gt=0.0),
         max_thrust_n=c.number(v.get("max_thrust_n", DEFAULT_MAX_THRUST_N), "vehicle.max_thrust_n", gt=0.0),
         motor_time_constant_s=None if v.get("motor_time_constant_s") is None else c.number(
-            v["motor_time_constant_s"], "vehicle.motor_time_constant_s", ge=0.0, lt=1.0))
+            v["motor_time_constant_s"], "vehicle.motor_time_constant_s", ge=0.0, lt=1.0),
+        rotor_drag_1_s=None if v.get("rotor_drag_1_s") is None else c.number(
+            v["rotor_drag_1_s"], "vehicle.rotor_drag_1_s", ge=0.0, le=ROTOR_DRAG_MAX_1_S))
     hover_n = vehicle.mass_kg * GRAVITY_M_S2
     if vehicle.max_thrust_n <= hover_n:
         raise c.fail("vehicle.max_thrust_n", f"must exceed the weight mass_kg * {GRAVITY_M_S2} = {hover_n:.3g} N "

@@ -85,6 +85,9 @@ class AutopilotProfile:
     land_set_mode : DO_SET_MODE params that land, or None to send MAV_CMD_NAV_LAND.
     attitude_type_mask : SET_ATTITUDE_TARGET type_mask (bits 1, 2, 4 ignore the body rates).
     stream_before_offboard_s : vehicle seconds of setpoints sent before asking for the mode.
+    rotor_drag_param : the autopilot's rotor momentum-drag coefficient (1/s, linear in air speed),
+        read before the flight to move the record to the return's speed (mission
+        ``vehicle.rotor_drag_1_s`` overrides it).
     """
 
     name: str
@@ -98,6 +101,7 @@ class AutopilotProfile:
     stream_before_offboard_s: float
     required_params: tuple[ParamRequirement, ...] = ()
     hover_throttle_param: str | None = None
+    rotor_drag_param: str | None = None
     mode_names: tuple[tuple[int, str], ...] = field(default=(), repr=False)
 
     def is_offboard(self, custom_mode: int) -> bool:
@@ -131,6 +135,7 @@ PX4 = AutopilotProfile(
     land_set_mode=None,
     attitude_type_mask=ATTITUDE_IGNORE_BODY_RATES,
     stream_before_offboard_s=0.5,
+    rotor_drag_param="EKF2_MCOEF",  # PX4 EKF2: propeller momentum drag, 1/s (default 0.15, 0..1)
 )
 
 ARDUPILOT = AutopilotProfile(
@@ -146,6 +151,7 @@ ARDUPILOT = AutopilotProfile(
     required_params=(ParamRequirement("GUID_OPTIONS", GUID_OPTIONS_THRUST_BIT,
                                       "SET_ATTITUDE_TARGET thrust as collective thrust, not climb rate"),),
     hover_throttle_param="MOT_THST_HOVER",
+    rotor_drag_param="EK3_DRAG_MCOEF",  # ArduPilot EKF3: momentum drag, 1/s (default 0: unset)
     mode_names=tuple(sorted(ARDUCOPTER_MODES.items())),
 )
 

@@ -105,12 +105,15 @@ class MapSample:
     torque_frd_nm : recorded onboard disturbance-torque estimate, FRD, N m.
     distance_m : distance from the query point to the nearest recorded sample, m.
     index : index of that nearest sample.
+    vel_ned_m_s : the vehicle's velocity when the sample was recorded, NED, m/s (weighted like
+        the force for ``idw``; ``None`` when not known).
     """
 
     force_ned_n: np.ndarray
     torque_frd_nm: np.ndarray
     distance_m: float
     index: int
+    vel_ned_m_s: np.ndarray | None = None
 
 
 class DisturbanceMap:
@@ -362,12 +365,12 @@ class DisturbanceMap:
         if x.shape != (3,) or not np.isfinite(x).all():
             raise MapQueryError(f"DisturbanceMap.query(): pos_ned_m must be 3 finite numbers, got {pos_ned_m!r}")
         limit = math.inf if max_distance_m is None else float(max_distance_m)
-        force, torque = self._data["force_ned_n"], self._data["torque_frd_nm"]
+        force, torque, vel = self._data["force_ned_n"], self._data["torque_frd_nm"], self._data["vel_ned_m_s"]
         if lookup == "nearest" or k == 1:
             d, i = self._tree.query(x)
             if d > limit:
                 return None
-            return MapSample(force[i].copy(), torque[i].copy(), float(d), int(i))
+            return MapSample(force[i].copy(), torque[i].copy(), float(d), int(i), vel[i].copy())
         if int(k) < 1:
             raise MapQueryError(f"DisturbanceMap.query(): k must be >= 1, got {k}")
         if not power > 0.0:
@@ -378,12 +381,12 @@ class DisturbanceMap:
         if d[0] > limit:
             return None
         if d[0] < _EXACT_HIT_M:
-            return MapSample(force[i[0]].copy(), torque[i[0]].copy(), float(d[0]), int(i[0]))
+            return MapSample(force[i[0]].copy(), torque[i[0]].copy(), float(d[0]), int(i[0]), vel[i[0]].copy())
         keep = d <= limit
         d, i = d[keep], i[keep]
         w = d ** -power
         w /= w.sum()
-        return MapSample(w @ force[i], w @ torque[i], float(d[0]), int(i[0]))
+        return MapSample(w @ force[i], w @ torque[i], float(d[0]), int(i[0]), w @ vel[i])
 
     # --- improving a finished record ----------------------------------------------------
 
@@ -452,6 +455,20 @@ class MapFeedForward:
     The horizontal force components come from the query ``lookahead_s`` ahead, the vertical one
     from ``vertical_lookahead_s`` ahead (the vertical thrust responds faster: motors only).
 
+    **The speed the record was taken at.** A recorded force is the disturbance the vehicle met
+    at the outbound's speed; part of it is the vehicle's own rotor drag, ``-m mu v_air`` in the
+    rotor plane (linear in the air speed: PX4's ``EKF2_MCOEF``, ArduPilot's ``EK3_DRAG_MCOEF``,
+    ``mu`` in 1/s). At another velocity ``v`` the same place gives, to first order in the tilt,
+
+        f(x, v) = f_rec(x) - m mu P_h (v - v_rec(x)),     P_h = diag(1, 1, 0)
+
+    exactly for the linear drag, whatever the flow there (the air velocity changes by the
+    vehicle's velocity change alone). With ``rotor_drag_1_s > 0`` the lookups return this
+    corrected force: at the look-ahead point for the velocity the vehicle will have there,
+    ``v + (v_ref(t + L) - v_ref(t))`` (again keeping its own offset from the reference), and at
+    its own position for its current velocity. ``rotor_drag_1_s = 0`` is the paper's record as
+    it was taken. docs/control.md "The speed the record was taken at".
+
     Parameters
     ----------
     dmap : DisturbanceMap
@@ -460,16 +477,24 @@ class MapFeedForward:
         Horizontal look-ahead L, s (>= 0; 0 is the paper's lookup at the current position).
     vertical_lookahead_s : float or None
         Vertical look-ahead, s; ``None``: the same as ``lookahead_s``.
+    rotor_drag_1_s : float
+        Rotor momentum-drag coefficient ``mu``, 1/s (>= 0; 0: no speed correction).
+    mass_kg : float
+        Vehicle mass ``m``, kg (> 0; used with ``rotor_drag_1_s``).
     """
 
     def __init__(self, dmap: DisturbanceMap, lookup: str = DEFAULT_LOOKUP, k: int = DEFAULT_K,
                  max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M, lookahead_s: float = DEFAULT_LOOKAHEAD_S,
-                 vertical_lookahead_s: float | None = None, power: float = DEFAULT_IDW_POWER):
+                 vertical_lookahead_s: float | None = None, power: float = DEFAULT_IDW_POWER,
+                 rotor_drag_1_s: float = 0.0, mass_kg: float = 1.0):
         if lookup not in LOOKUPS:
             raise MapQueryError(f"MapFeedForward(): lookup must be one of {LOOKUPS}, got {lookup!r}")
-        for name, value in (("lookahead_s", lookahead_s), ("vertical_lookahead_s", vertical_lookahead_s)):
+        for name, value in (("lookahead_s", lookahead_s), ("vertical_lookahead_s", vertical_lookahead_s),
+                            ("rotor_drag_1_s", rotor_drag_1_s)):
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise MapQueryError(f"MapFeedForward(): {name} must be >= 0, got {value}")
+        if not (math.isfinite(mass_kg) and mass_kg > 0.0):
+            raise MapQueryError(f"MapFeedForward(): mass_kg must be > 0, got {mass_kg}")
         self.dmap = dmap
         self.lookup = lookup
         self.k = int(k)
@@ -477,6 +502,8 @@ class MapFeedForward:
         self.power = float(power)
         self.lookahead_s = float(lookahead_s)
         self.vertical_lookahead_s = self.lookahead_s if vertical_lookahead_s is None else float(vertical_lookahead_s)
+        self.rotor_drag_1_s = float(rotor_drag_1_s)
+        self.mass_kg = float(mass_kg)
         dmap.build_index()
 
     def query_point(self, t_s: float, pos_ned_m: Sequence[float], reference, lookahead_s: float) -> np.ndarray:
@@ -486,27 +513,47 @@ class MapFeedForward:
             return p
         return p + reference.predict_offset(t_s, lookahead_s)
 
-    def lookup_at(self, t_s: float, pos_ned_m: Sequence[float], reference) -> MapSample | None:
+    def at_velocity(self, sample: MapSample, vel_ned_m_s: Sequence[float] | None) -> MapSample:
+        """``sample`` with its force moved from the recorded velocity to ``vel_ned_m_s`` (NED,
+        m/s): ``f - m mu P_h (v - v_rec)``. Unchanged when ``rotor_drag_1_s`` is 0, the velocity
+        is ``None`` or the record has no velocity."""
+        if not self.rotor_drag_1_s or vel_ned_m_s is None or sample.vel_ned_m_s is None:
+            return sample
+        dv = np.asarray(vel_ned_m_s, dtype=float) - sample.vel_ned_m_s
+        force = sample.force_ned_n.copy()
+        force[:2] -= self.mass_kg * self.rotor_drag_1_s * dv[:2]
+        return MapSample(force, sample.torque_frd_nm, sample.distance_m, sample.index, sample.vel_ned_m_s)
+
+    def lookup_at(self, t_s: float, pos_ned_m: Sequence[float], reference,
+                  vel_ned_m_s: Sequence[float] | None = None) -> MapSample | None:
         """The force/torque to feed forward at reference time ``t_s`` for a vehicle at
-        ``pos_ned_m``; ``None`` when the horizontal query finds nothing within range (the
-        vertical query falling out of range alone leaves the vertical component at zero)."""
+        ``pos_ned_m`` moving at ``vel_ned_m_s`` (``None``: no speed correction); ``None`` when the
+        horizontal query finds nothing within range (the vertical query falling out of range
+        alone leaves the vertical component at zero)."""
         x_h = self.query_point(t_s, pos_ned_m, reference, self.lookahead_s)
         s_h = self.dmap.query(x_h, self.lookup, self.k, self.max_distance_m, self.power)
-        if s_h is None or self.vertical_lookahead_s == self.lookahead_s:
+        if s_h is None:
+            return None
+        if self.vertical_lookahead_s != self.lookahead_s:
+            x_v = self.query_point(t_s, pos_ned_m, reference, self.vertical_lookahead_s)
+            s_v = self.dmap.query(x_v, self.lookup, self.k, self.max_distance_m, self.power)
+            force = s_h.force_ned_n.copy()
+            force[2] = 0.0 if s_v is None else s_v.force_ned_n[2]
+            s_h = MapSample(force, s_h.torque_frd_nm, s_h.distance_m, s_h.index, s_h.vel_ned_m_s)
+        if vel_ned_m_s is None or not self.rotor_drag_1_s:
             return s_h
-        x_v = self.query_point(t_s, pos_ned_m, reference, self.vertical_lookahead_s)
-        s_v = self.dmap.query(x_v, self.lookup, self.k, self.max_distance_m, self.power)
-        force = s_h.force_ned_n.copy()
-        force[2] = 0.0 if s_v is None else s_v.force_ned_n[2]
-        return MapSample(force, s_h.torque_frd_nm, s_h.distance_m, s_h.index)
+        dv_ref = reference.kinematics(t_s + self.lookahead_s)[1] - reference.kinematics(t_s)[1]
+        return self.at_velocity(s_h, np.asarray(vel_ned_m_s, dtype=float) + dv_ref)
 
-    def lookup_here(self, pos_ned_m: Sequence[float]) -> MapSample | None:
+    def lookup_here(self, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float] | None = None) -> MapSample | None:
         """The record at the vehicle's own position (no look-ahead), with the same lookup
-        options: what the live estimate is compared with in the return estimate's residual
+        options, moved to the vehicle's velocity ``vel_ned_m_s`` (``None``: as recorded): what
+        the live estimate is compared with in the return estimate's residual
         (``estimation.ReturnForceEstimator.update``'s ``recorded_here_ned_n``), since the live
-        estimate describes the force where the vehicle is, not where it is going."""
-        return self.dmap.query(np.asarray(pos_ned_m, dtype=float), self.lookup, self.k, self.max_distance_m,
-                               self.power)
+        estimate describes the force where the vehicle is, at the speed it flies."""
+        s = self.dmap.query(np.asarray(pos_ned_m, dtype=float), self.lookup, self.k, self.max_distance_m,
+                            self.power)
+        return None if s is None else self.at_velocity(s, vel_ned_m_s)
 
 
 def _check_arrays(data: dict[str, np.ndarray]) -> str | None:

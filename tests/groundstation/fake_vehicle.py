@@ -49,9 +49,12 @@ class FakeVehicle:
         self.offboard_mode = PX4_OFFBOARD if autopilot == "px4" else ARDU_GUIDED_NOGPS
         self.land_mode = PX4_AUTO_LAND if autopilot == "px4" else ARDU_LAND
         self.custom_mode = PX4_AUTO_LOITER if autopilot == "px4" else ARDU_STABILIZE
-        self.params = {"VEH_MASS_KG": mass_kg, "VEH_THR_MAX_N": max_thrust_n, "VEH_MOT_TAU_S": 0.0}
+        # a point mass has no rotor drag: its momentum-drag coefficient is 0
+        self.params = {"VEH_MASS_KG": mass_kg, "VEH_THR_MAX_N": max_thrust_n, "VEH_MOT_TAU_S": 0.0,
+                       "EKF2_MCOEF": 0.0}
         if autopilot == "ardupilot":  # ArduPilot has no VEH_* but GUID_OPTIONS and a learned hover throttle
-            self.params = {"GUID_OPTIONS": 0.0, "MOT_THST_HOVER": mass_kg * G / max_thrust_n}
+            self.params = {"GUID_OPTIONS": 0.0, "MOT_THST_HOVER": mass_kg * G / max_thrust_n,
+                           "EK3_DRAG_MCOEF": 0.0}
         self.setpoints = 0
         self.band_force = band_force_ned_n
         self.band_center_e_m = band_center_e_m

@@ -309,3 +309,50 @@ def test_feed_forward_record_here_is_the_plain_lookup_at_the_vehicle():
     want = m.query(pos, "idw", 4, 0.05)
     assert np.array_equal(here.force_ned_n, want.force_ned_n) and here.index == want.index
     assert ff.lookup_here([0.2, 0.37, -1.0]) is None  # beyond max_distance_m: no record here
+
+
+# --- the speed the record was taken at ----------------------------------------------------
+
+def test_feed_forward_moves_the_record_to_the_vehicles_velocity_by_the_rotor_drag():
+    """A record taken at 0.1 m/s east, looked up by a vehicle flying west at 1 m/s: with linear
+    rotor drag -m mu v_air, the same place gives f_rec - m mu (v - v_rec) horizontally, whatever
+    the flow (the air velocity differs by the vehicle's velocity change only)."""
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    f_rec = (0.0, 0.02, 0.01)
+    m = line_map(1001, force=lambda e: f_rec)
+    mass, mu = 0.154, 0.12
+    ff = MapFeedForward(m, lookup="nearest", lookahead_s=0.1, max_distance_m=0.2, rotor_drag_1_s=mu, mass_kg=mass)
+    pos = np.array([0.0, 0.3, -1.0])
+    vel = np.array([0.003, -1.0, 0.05])
+    here = ff.lookup_here(pos, vel)
+    want = np.array([-mass * mu * 0.003, 0.02 + mass * mu * 1.1, 0.01])  # vertical untouched
+    assert here.force_ned_n == pytest.approx(want, abs=1e-12)
+    assert ff.lookup_here(pos).force_ned_n == pytest.approx(f_rec, abs=1e-12)  # no velocity: as recorded
+    assert here.vel_ned_m_s == pytest.approx([0.0, 0.1, 0.0])
+    # at the look-ahead point: the vehicle's velocity plus the reference's change over L
+    t0, _ = ref.phase_times["return"]
+    t = t0 + 0.3  # speeding up: v_ref(t + L) differs from v_ref(t)
+    dv_ref = ref.kinematics(t + 0.1)[1] - ref.kinematics(t)[1]
+    assert abs(dv_ref[1]) > 0.05
+    got = ff.lookup_at(t, pos, ref, vel)
+    v_ahead = vel + dv_ref
+    assert got.force_ned_n[:2] == pytest.approx(np.array(f_rec[:2]) - mass * mu * (v_ahead[:2] - [0.0, 0.1]),
+                                                abs=1e-12)
+    assert got.force_ned_n[2] == pytest.approx(0.01, abs=1e-12)
+    # mu = 0 is the paper's record as it was taken
+    plain = MapFeedForward(m, lookup="nearest", lookahead_s=0.1, max_distance_m=0.2)
+    assert plain.lookup_at(t, pos, ref, vel).force_ned_n == pytest.approx(f_rec, abs=1e-12)
+    with pytest.raises(MapQueryError, match="rotor_drag_1_s"):
+        MapFeedForward(m, rotor_drag_1_s=-0.1)
+    with pytest.raises(MapQueryError, match="mass_kg"):
+        MapFeedForward(m, rotor_drag_1_s=0.1, mass_kg=0.0)
+
+
+def test_idw_weights_the_recorded_velocity_like_the_force():
+    m = DisturbanceMap()
+    m.append(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+    m.append(0.02, [0.0, 0.1, 0.0], [0.0, 0.2, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0])
+    s = m.query([0.0, 0.025, 0.0], "idw", 2, None)
+    # weights 1/d^2: d = 0.025 and 0.075 -> 9:1
+    assert s.force_ned_n[1] == pytest.approx(0.1)
+    assert s.vel_ned_m_s[1] == pytest.approx(0.02)

@@ -219,6 +219,40 @@ def test_airframe_parameters_fill_in_and_check_the_mission(tmp_path):
     assert not any("mass_kg" in w for w in report["warnings"])
 
 
+def test_map_is_moved_to_the_return_speed_with_the_vehicles_rotor_drag(tmp_path):
+    """The fake reports EKF2_MCOEF = 0.2 1/s: with no look-ahead (the mission's lookahead_s 0) the
+    fed-forward force is the record minus m mu (v - v_rec) horizontally, v_rec the outbound's
+    0.2 m/s east in the middle of the route; the fake has no drag, so the record's east
+    component is about zero."""
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(BAND_FORCE_N, 0.0, 0.0))
+    vehicle.params["EKF2_MCOEF"] = 0.2
+    result, _ = run(tmp_path, mission(), vehicle)
+    assert not result.aborted, result.abort_reason
+    assert result.report["vehicle"]["rotor_drag_1_s"] == pytest.approx(0.2)
+    assert result.report["vehicle"]["rotor_drag_source"] == "vehicle EKF2_MCOEF"
+    rs = [r for r in rows(result.run_dir) if r["phase"] == "return"]
+    middle = [r for r in rs if abs(float(r["pos_e_m"])) < 0.3]  # recorded at the outbound's full 0.2 m/s
+    assert len(middle) >= 10 and min(float(r["vel_e_m_s"]) for r in middle) < -0.8
+    for r in middle:
+        want = -0.154 * 0.2 * (float(r["vel_e_m_s"]) - 0.2)  # up to +0.034 N: the drag the record lacks
+        assert float(r["fd_ff_e_n"]) == pytest.approx(want, abs=0.004)
+    # the mission's value wins over the vehicle's; 0 is the record as it was taken
+    result, _ = run(tmp_path, mission(**{"vehicle.rotor_drag_1_s": 0.0}), name="zero")
+    assert result.report["vehicle"]["rotor_drag_source"] == "mission vehicle.rotor_drag_1_s"
+    rs = [r for r in rows(result.run_dir) if r["phase"] == "return" and abs(float(r["pos_e_m"])) > 0.25]
+    assert max(abs(float(r["fd_ff_e_n"])) for r in rs) < 0.01
+
+
+def test_a_vehicle_without_a_drag_parameter_is_warned_about_in_map_mode(tmp_path):
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(BAND_FORCE_N, 0.0, 0.0))
+    del vehicle.params["EKF2_MCOEF"]
+    result, _ = run(tmp_path, mission(), vehicle)
+    assert not result.aborted
+    assert result.report["vehicle"]["rotor_drag_1_s"] == 0.0
+    assert result.report["vehicle"]["rotor_drag_source"] == "none"
+    assert any("no usable EKF2_MCOEF" in w and "vehicle.rotor_drag_1_s" in w for w in result.report["warnings"])
+
+
 def test_ardupilot_profile_sets_guid_options_and_flies_guided_nogps(tmp_path):
     ardu = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), band_force_ned_n=(BAND_FORCE_N, 0.0, 0.0), autopilot="ardupilot")
     result, vehicle = run(tmp_path, mission(autopilot="ardupilot"), ardu)

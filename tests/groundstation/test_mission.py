@@ -85,6 +85,9 @@ BAD = [
     ("cutoff-above-nyquist", _with(**{"estimator.force_cutoff_hz": 30}), "estimator.force_cutoff_hz", "Nyquist"),
     ("section-not-a-mapping", _with(outbound=0.1), "outbound", "must be a mapping"),
     ("negative-seed", _with(**{"sitl.seed": -3}), "sitl.seed", "must be >= 0"),
+    ("negative-rotor-drag", _with(**{"vehicle.rotor_drag_1_s": -0.1}), "vehicle.rotor_drag_1_s", "must be >= 0"),
+    ("rotor-drag-beyond-px4-range", _with(**{"vehicle.rotor_drag_1_s": 1.5}), "vehicle.rotor_drag_1_s",
+     "must be <= 1"),
 ]
 
 
