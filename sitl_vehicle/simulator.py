@@ -39,7 +39,8 @@ from sitl_vehicle.physics.dynamics import Quadrotor
 from sitl_vehicle.physics.sensors import Imu, MocapPose
 from sitl_vehicle.physics.wind import World
 
-__all__ = ["Simulator", "VehicleSnapshot", "CommandOutcome", "PARAM_DESCRIPTIONS", "BATTERY_VOLTAGE_V"]
+__all__ = ["Simulator", "VehicleSnapshot", "CommandOutcome", "PARAM_DESCRIPTIONS", "BATTERY_VOLTAGE_V",
+           "rotor_drag_at_hover_1_s"]
 
 Vec3 = tuple[float, float, float]
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -53,7 +54,8 @@ QUAT_NORM_TOLERANCE = 0.1
 MAX_FEEDFORWARD_RATE_RAD_S = 20.0
 """Body-rate feed-forward beyond this magnitude, rad/s, is rejected as out of range."""
 
-# Parameter names (PX4 style, <= 16 characters), unit and meaning; COM_OF_LOSS_T is writable.
+# Parameter names (PX4 style, <= 16 characters), unit and meaning; COM_OF_LOSS_T is writable,
+# the others are read-only (EKF2_MCOEF is PX4's name; the vehicle serves its own true value).
 PARAM_DESCRIPTIONS: dict[str, str] = {
     "COM_OF_LOSS_T": "s, offboard loss timeout (writable, 0 < value <= 60)",
     "MPC_THR_HOVER": "0..1, hover thrust normalized of the maximum total thrust (m g / T_max)",
@@ -68,6 +70,8 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
     "VEH_MOT_TAU_S": "s, first-order motor time constant",
     "VEH_KM_M": "N m/N, rotor reaction (yaw) torque per newton of thrust",
     "VEH_GRAVITY": "m/s^2, gravity the vehicle assumes",
+    "EKF2_MCOEF": "1/s, rotor (propeller momentum) drag per unit mass and in-plane air speed, "
+                  "the physics' rotor drag linearised at hover (docs/physics.md)",
 }
 
 
@@ -75,8 +79,9 @@ PARAM_DESCRIPTIONS: dict[str, str] = {
 class VehicleSnapshot:
     """Everything the wire streams, at one instant. NED/FRD, SI units.
 
-    Estimated (what PX4 would report): pos_ned_m (latest mocap position), vel_ned_m_s (onboard
-    mocap+IMU filter), q_wxyz (onboard attitude estimate), rate_frd_rad_s (bias-corrected gyro).
+    Estimated (what PX4 would report): pos_ned_m and vel_ned_m_s (the onboard mocap+IMU filter,
+    as PX4's vehicle_local_position is the EKF2 output and never the raw vision sample), q_wxyz
+    (onboard attitude estimate), rate_frd_rad_s (bias-corrected gyro).
     Raw IMU: accel_frd_m_s2, gyro_frd_rad_s at imu_t_s. Targets being tracked (OFFBOARD: the
     last valid setpoint; AUTO: the position hold's): att_target_*; att_target_rate_frd_rad_s is
     the body-rate setpoint of the attitude loop (as PX4's ATTITUDE_TARGET). motor_thrust_norm:
@@ -114,6 +119,17 @@ class VehicleSnapshot:
     true_rate_frd_rad_s: Vec3
     true_torque_frd_nm: Vec3
     on_ground: bool                   # physics ground contact
+
+
+def rotor_drag_at_hover_1_s(params: VehicleParams) -> float:
+    """The vehicle's rotor drag linearised at hover, 1/s (what PX4 calls EKF2_MCOEF).
+
+    In-plane drag of rotor i is -k_d * omega_i * v_inplane (docs/physics.md "Rotor drag"); at
+    hover every rotor turns at omega_h = sqrt(T_h / k_eta), T_h = m g / 4, so the four rotors
+    decelerate the vehicle by mu * v_inplane with mu = 4 k_d omega_h / m.
+    """
+    omega_hover_rad_s = math.sqrt(params.hover_thrust_per_motor_n / params.rotor_thrust_coeff_n_s2_rad2)
+    return 4.0 * params.rotor_drag_coeff_kg_rad * omega_hover_rad_s / params.mass_kg
 
 
 MAV_LANDED_STATE_ON_GROUND = 1
@@ -169,7 +185,7 @@ class Simulator:
         self.t_s = 0.0
         # first mocap sample at boot initializes the onboard estimate
         d = self.dynamics
-        self._mocap_pos = pos_m, q_m = self._mocap.sample(0.0, tuple(d.pos_ned_m), tuple(d.q_wxyz))
+        pos_m, q_m = self._mocap.sample(0.0, tuple(d.pos_ned_m), tuple(d.q_wxyz))
         self._est = OnboardEstimator(pos_m, q_m, dt, self._mocap_dt_s,
                                      g.att_est_bandwidth_rad_s, g.vel_est_bandwidth_rad_s, params.gravity_m_s2)
         self._accel = (0.0, 0.0, -params.gravity_m_s2)
@@ -260,6 +276,7 @@ class Simulator:
             "VEH_MOT_TAU_S": p.motor_time_constant_s,
             "VEH_KM_M": p.yaw_moment_coeff_m,
             "VEH_GRAVITY": p.gravity_m_s2,
+            "EKF2_MCOEF": rotor_drag_at_hover_1_s(p),
         }
 
     def set_param(self, name: str, value: float) -> CommandOutcome:
@@ -306,7 +323,7 @@ class Simulator:
             landed_state = MAV_LANDED_STATE_IN_AIR
         return VehicleSnapshot(
             t_s=self.t_s,
-            pos_ned_m=tuple(self._mocap_pos[0]),
+            pos_ned_m=tuple(est.pos_ned_m),
             vel_ned_m_s=tuple(est.vel_ned_m_s),
             q_wxyz=tuple(est.q_wxyz),
             rate_frd_rad_s=tuple(est.rate_frd_rad_s),
@@ -378,8 +395,8 @@ class Simulator:
         phase = self._mocap_phase + self._mocap_per_step
         if phase >= 1.0 - 1e-9:
             phase -= 1.0
-            self._mocap_pos = pos_m = self._mocap_sample(t, d.pos_ned_m, d.q_wxyz)
-            self._est_correct(pos_m[0], pos_m[1])
+            pose_pos, pose_q = self._mocap_sample(t, d.pos_ned_m, d.q_wxyz)
+            self._est_correct(pose_pos, pose_q)
         self._mocap_phase = phase
 
         # torque observer: mean propeller torque over the step that just ended (motor model)
@@ -408,12 +425,12 @@ class Simulator:
         else:
             if self._hold_epoch != c.mode_epoch:
                 self._hold_epoch = c.mode_epoch
-                self._pos_hold.start(self._mocap_pos[0], yaw_from_quat(q_est),
+                self._pos_hold.start(est.pos_ned_m, yaw_from_quat(q_est),
                                      descend=(c.main_mode == MAIN_AUTO and c.sub_mode == SUB_AUTO_LAND))
             if landed and not self._pos_hold.descend:
                 self._idle()             # AUTO.LOITER on the ground: armed, zero thrust, no takeoff
                 return
-            q_sp, thrust_norm = self._pos_hold.update(dt, self._mocap_pos[0], est.vel_ned_m_s, on_ground)
+            q_sp, thrust_norm = self._pos_hold.update(dt, est.pos_ned_m, est.vel_ned_m_s, on_ground)
             rate_ff = None
         if q_sp is None:                 # rates-only setpoint
             rate_sp = rate_ff

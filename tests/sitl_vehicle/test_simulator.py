@@ -3,12 +3,15 @@ snapshots and determinism."""
 
 import dataclasses
 import math
+import statistics
 
+import numpy as np
 import pytest
 
 from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import PARAM_DESCRIPTIONS, Simulator, VehicleSnapshot
+from sitl_vehicle.wire.params_protocol import ParamTable
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 PARAMS = load_params()
@@ -47,7 +50,7 @@ def test_boots_disarmed_in_auto_loiter_on_the_ground_with_motors_off():
     assert (s.main_mode, s.sub_mode, s.custom_mode) == (4, 3, (4 << 16) | (3 << 24))
     assert s.motor_thrust_norm == (0.0, 0.0, 0.0, 0.0)
     assert s.t_s == pytest.approx(50 * 0.002)
-    assert s.pos_ned_m == pytest.approx((1.0, 2.0, 0.0), abs=0.005)         # mocap, 1 mm noise
+    assert s.pos_ned_m == pytest.approx((1.0, 2.0, 0.0), abs=0.005)         # estimate from 1 mm mocap
     w, x, y, z = s.q_wxyz
     assert 2.0 * math.atan2(z, w) == pytest.approx(0.5, abs=0.01)
     assert s.accel_frd_m_s2[2] == pytest.approx(-9.81, abs=0.05)              # at rest: -g along z
@@ -107,6 +110,91 @@ def test_parameters_names_values_and_write_protection():
     assert sim.param_values["COM_OF_LOSS_T"] == 2.0
 
 
+def test_ekf2_mcoef_is_the_rotor_drag_linearised_at_hover_and_read_only():
+    """EKF2_MCOEF (PX4: propeller momentum drag, 1/s) = 4 k_d omega_h / m with the hover rotor
+    speed omega_h = sqrt((m g / 4) / k_eta), from the parameter file's own fields."""
+    p = load_params()
+    omega_h = math.sqrt(p.mass_kg * p.gravity_m_s2 / 4.0 / p.rotor_thrust_coeff_n_s2_rad2)
+    mcoef = 4.0 * p.rotor_drag_coeff_kg_rad * omega_h / p.mass_kg
+    assert omega_h == pytest.approx(3178.0, abs=1.0)           # docs/physics.md "Rotor speed"
+    assert mcoef == pytest.approx(0.1217, abs=1e-4)            # docs/physics.md "Rotor drag"
+    sim = make()
+    assert sim.param_values["EKF2_MCOEF"] == pytest.approx(mcoef, rel=1e-12)
+    refused = sim.set_param("EKF2_MCOEF", 0.15)
+    assert not refused.accepted and "read-only" in refused.reason
+    assert sim.param_values["EKF2_MCOEF"] == pytest.approx(mcoef, rel=1e-12)
+    # the same value goes out as a PARAM_VALUE (REAL32)
+    table = ParamTable(sim)
+    assert "EKF2_MCOEF" in table.names and table.count == len(PARAM_DESCRIPTIONS)
+    reply = table.read("EKF2_MCOEF", -1)
+    assert reply is not None and reply.value == pytest.approx(mcoef, rel=1e-6)
+    # a heavier vehicle on the same rotors: omega_h grows as sqrt(m), so mu falls as 1/sqrt(m)
+    heavy = Simulator(load_params(overrides={"mass_kg": 2.0 * p.mass_kg}), load_world("still"))
+    assert heavy.param_values["EKF2_MCOEF"] == pytest.approx(mcoef / math.sqrt(2.0), rel=1e-12)
+
+
+def _position_noise_factor(l_p, l_v, l_b, mocap_dt_s):
+    """Steady-state standard deviation of the position estimate per unit of white mocap noise,
+    right after a correction: error e = (p, v, b) per axis, e+ = A e + L n with
+    A = (I - L H) F, F = [[1, T, -T^2/2], [0, 1, -T], [0, 0, 1]], L = (l_p, l_v, -l_b), H = (1, 0, 0)
+    (sitl_vehicle/autopilot/estimator.py); P = A P A^T + L L^T iterated to its fixed point."""
+    t = mocap_dt_s
+    f = np.array([[1.0, t, -0.5 * t * t], [0.0, 1.0, -t], [0.0, 0.0, 1.0]])
+    gain = np.array([[l_p], [l_v], [-l_b]])
+    a = (np.eye(3) - gain @ np.array([[1.0, 0.0, 0.0]])) @ f
+    cov = np.zeros((3, 3))
+    for _ in range(5000):                   # |eigenvalues| <= 0.99: converged far below 1e-6
+        cov = a @ cov @ a.T + gain @ gain.T
+    return math.sqrt(cov[0, 0])
+
+
+def test_reported_position_is_the_filtered_estimate_not_the_raw_mocap_sample():
+    """Steady hover in still air: the reported position (LOCAL_POSITION_NED's source) minus the
+    true position has a standard deviation per axis well below the 1 mm mocap noise. A
+    first-order filter of gain l_p per sample passes sqrt(l_p / (2 - l_p)) of white noise (0.22
+    for l_p = 0.091); the estimator's velocity correction adds a little: its third-order error
+    dynamics give 0.27 (computed below), i.e. about 0.27 mm. The bound 0.5 mm leaves room for
+    the IMU noise and the scatter of a 5 s window, and is half of the mocap noise, which is
+    measured in the same run; a lower bound shows the estimate is not the truth either."""
+    sim = make(seed=4)
+    sigma_m = PARAMS.mocap_pos_noise_m
+    l_p, l_v, l_b = sim._est.translation_gains
+    assert math.sqrt(l_p / (2.0 - l_p)) == pytest.approx(0.22, abs=0.01)
+    factor = _position_noise_factor(l_p, l_v, l_b, 1.0 / PARAMS.mocap_rate_hz)
+    assert factor == pytest.approx(0.27, abs=0.01)
+    enter_offboard_armed(sim)
+    pd_climb(sim, 1.0, 3.0)
+    mocap_err = [[], [], []]
+    take = sim._mocap_sample
+
+    def recorded(t_s, pos_ned_m, q_wxyz):
+        pose = take(t_s, pos_ned_m, q_wxyz)
+        for i in range(3):
+            mocap_err[i].append(pose[0][i] - pos_ned_m[i])
+        return pose
+
+    sim._mocap_sample = recorded
+    reported_err = [[], [], []]
+    for _ in range(250):                    # 5 s at 50 Hz setpoints, every 2 ms step recorded
+        s = sim.snapshot()
+        up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
+        sim.set_attitude_target(LEVEL, min(max(HOVER * (1.0 + up / 9.81), 0.0), 1.0))
+        for _ in range(10):
+            sim.step()
+            s = sim.snapshot()
+            for i in range(3):
+                reported_err[i].append(s.pos_ned_m[i] - s.true_pos_ned_m[i])
+    assert s.in_air and s.true_pos_ned_m[2] == pytest.approx(-1.0, abs=0.05)
+    assert len(mocap_err[0]) == 1000        # 200 Hz over 5 s
+    for axis in range(3):
+        mocap_std = statistics.pstdev(mocap_err[axis])
+        reported_std = statistics.pstdev(reported_err[axis])
+        assert mocap_std == pytest.approx(sigma_m, rel=0.15)
+        assert reported_std < 0.5e-3
+        assert reported_std < 0.5 * mocap_std
+        assert reported_std > 0.5 * factor * sigma_m
+
+
 def test_snapshot_is_frozen():
     s = make().snapshot()
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -135,14 +223,19 @@ def test_true_disturbance_force_is_reported_in_the_jet():
 
 def test_mocap_samples_fall_on_the_first_step_at_or_after_each_5_ms():
     """200 Hz mocap in 2 ms steps: due at 0, 5, 10, 15, ... ms, taken by the first step whose
-    time reaches it, i.e. at 0 (boot), 6, 10, 16, 20, 26, 30 ms (docs/autopilot.md)."""
+    time reaches it, i.e. at 0 (boot), 6, 10, 16, 20, 26, 30 ms (docs/autopilot.md). The reported
+    position is the onboard estimate, which moves every step, so the samples are counted where
+    the step takes them."""
     sim = make()
-    times_ms = [0]
-    last = sim.snapshot().pos_ned_m
+    times_ms = [0]                             # the boot sample initializes the estimate
+    take = sim._mocap_sample
+
+    def counted(t_s, pos_ned_m, q_wxyz):
+        times_ms.append(round(t_s * 1000))
+        return take(t_s, pos_ned_m, q_wxyz)
+
+    sim._mocap_sample = counted
     for _ in range(15):
         sim.step()
-        pos = sim.snapshot().pos_ned_m
-        if pos != last:                        # a new noisy sample (the vehicle rests on the ground)
-            times_ms.append(round(sim.t_s * 1000))
-        last = pos
+    assert sim.t_s == pytest.approx(0.030)
     assert times_ms == [0, 6, 10, 16, 20, 26, 30]
