@@ -81,6 +81,15 @@ def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
     r = report(out)
     assert r["aborted"] is False and r["mission"] == "jet_roundtrip" and r["return_mode"] == "map"
     assert r["world"] == "jet" and r["seed"] == 1 and r["lockstep"] is True
+    # the map lookup used the vehicle's own rotor drag (EKF2_MCOEF): 4 k_d omega_hover / m from the
+    # vehicle's parameter file, omega_hover = sqrt(m g / 4 / k_T)
+    vp = {k: v["value"] for k, v in yaml.safe_load((ROOT / "sitl_vehicle" / "vehicle_params.yaml").read_text()).items()
+          if isinstance(v, dict) and "value" in v}
+    omega = math.sqrt(vp["mass_kg"] * vp["gravity_m_s2"] / 4.0 / vp["rotor_thrust_coeff_n_s2_rad2"])
+    assert r["vehicle"]["rotor_drag_1_s"] == pytest.approx(4.0 * vp["rotor_drag_coeff_kg_rad"] * omega / vp["mass_kg"],
+                                                           rel=1e-6)
+    assert r["vehicle"]["rotor_drag_source"] == "vehicle EKF2_MCOEF"
+    assert not any("MCOEF" in w for w in r["warnings"])
 
 
 def test_report_return_rmse_equals_the_log(jet_map):
