@@ -64,7 +64,7 @@ class SitlConfig:
 
     def args(self) -> list[str]:
         a = ["--world", self.world, "--seed", str(self.seed), "--api-url", self.api_url, "--gcs-url", self.gcs_url,
-             "--spawn", f"{self.spawn_ned_m[0]:.6g},{self.spawn_ned_m[1]:.6g}"]
+             f"--spawn={self.spawn_ned_m[0]:.6g},{self.spawn_ned_m[1]:.6g}"]  # "=": N may be negative
         if self.lockstep:
             a.append("--lockstep")
         if self.signing_key_file:

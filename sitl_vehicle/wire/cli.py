@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import signal
 import socket
 import sys
@@ -98,8 +99,32 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options whose value is a comma-separated list of numbers that may start with a minus sign.
+_NUMBER_LIST_OPTIONS = ("--spawn", "--home")
+_NEGATIVE_LIST = re.compile(r"^-[0-9.]")
+
+
+def join_number_lists(argv: Sequence[str]) -> list[str]:
+    """``--spawn -0.5,1`` as ``--spawn=-0.5,1``: argparse takes a value that starts with ``-`` and
+    is not a single plain number for an option, so a spawn north of the origin's south would be
+    refused ("expected one argument")."""
+    out: list[str] = []
+    items = list(argv)
+    i = 0
+    while i < len(items):
+        a = items[i]
+        if a in _NUMBER_LIST_OPTIONS and i + 1 < len(items) and _NEGATIVE_LIST.match(items[i + 1]):
+            out.append(f"{a}={items[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = join_number_lists(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)          # exits 2 on unknown options / bad types
     # the physics packages are imported here so that --help stays fast
     from sitl_vehicle.params import ParamsError, load_params

@@ -165,6 +165,21 @@ def test_tiny_tracking_limit_aborts_exit_4_with_the_run_written(tmp_path):
     assert (out / "flight.csv").exists() and (out / "telemetry.tlog").exists()
 
 
+def test_a_route_south_and_west_of_the_origin_spawns_there(tmp_path):
+    """A with negative north and east: the spawn handed to the SITL starts with a minus sign."""
+    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
+    m["name"] = "short_jet_southwest"
+    m["route"] = {"a_ned_m": [-0.4, -0.5, -1.0], "b_ned_m": [-0.2, 0.5, -1.0]}
+    path = tmp_path / "southwest.yaml"
+    path.write_text(yaml.safe_dump(m))
+    proc, out = fly(tmp_path, path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rs = rows(out)
+    first = rs[0]
+    assert float(first["pos_n_m"]) == pytest.approx(-0.4, abs=0.01)  # on the ground below A
+    assert float(first["pos_e_m"]) == pytest.approx(-0.5, abs=0.01)
+
+
 def test_signed_flight(tmp_path):
     key = tmp_path / "key.hex"
     key.write_text(bytes(range(100, 132)).hex())

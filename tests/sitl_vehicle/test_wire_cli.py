@@ -56,3 +56,14 @@ def test_malformed_options_exit_2_from_argparse(capsys):
         main(["--seed", "x"])
     assert exc.value.code == 2
     assert "--seed" in capsys.readouterr().err
+
+
+def test_a_spawn_or_home_that_starts_with_a_minus_sign_is_a_value_not_an_option():
+    from sitl_vehicle.wire.cli import build_parser, join_number_lists
+    argv = join_number_lists(["--spawn", "-0.6,-1.2", "--home", "-33.9,151.2,10", "--seed", "3"])
+    args = build_parser().parse_args(argv)
+    assert parse_spawn(args.spawn) == (-0.6, -1.2, 0.0)
+    assert parse_home(args.home).lat_deg == -33.9
+    assert args.seed == 3
+    # a plain option after --spawn is left alone (argparse then names the missing value)
+    assert join_number_lists(["--spawn", "--lockstep"]) == ["--spawn", "--lockstep"]
