@@ -13,7 +13,7 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
-from offboard import arm_in_offboard
+from offboard import altitude_hold_thrust, arm_in_offboard
 
 TAU_XY = 0.1
 TAU_Z = 0.4
@@ -115,9 +115,7 @@ def _hover_sim():
     arm_in_offboard(sim, setpoints=6)
     for _ in range(150):
         s = sim.snapshot()
-        up_accel = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]     # m/s^2, PD to z = -1 m
-        thrust = hover * (1.0 + up_accel / params.gravity_m_s2)
-        sim.set_attitude_target(LEVEL, min(max(thrust, 0.0), 1.0))
+        sim.set_attitude_target(LEVEL, altitude_hold_thrust(s, hover, gravity_m_s2=params.gravity_m_s2))
         for _ in range(10):
             sim.step()
     return sim, hover

@@ -14,7 +14,7 @@ from sitl_vehicle.physics.rotation import quat_from_euler, rotate_ned_to_frd
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
-from offboard import arm_in_offboard
+from offboard import altitude_hold_thrust, arm_in_offboard
 
 PARAMS = load_params()
 GAINS = OnboardGains.from_motor_time_constant(PARAMS.motor_time_constant_s)
@@ -133,8 +133,7 @@ def test_hover_with_an_injected_accel_bias_leaves_no_velocity_offset():
     bias_x = []
     for k in range(1000):                              # 20 s at 50 Hz, the last 10 s measured
         s = sim.snapshot()
-        up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
-        sim.set_attitude_target(level, min(max(hover * (1.0 + up / 9.81), 0.0), 1.0))
+        sim.set_attitude_target(level, altitude_hold_thrust(s, hover))
         for _ in range(10):
             sim.step()
             if k >= 500:

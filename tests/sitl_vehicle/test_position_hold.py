@@ -13,7 +13,7 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world, parse_world
 from sitl_vehicle.simulator import Simulator
 
-from offboard import arm_in_offboard
+from offboard import altitude_hold_thrust, arm_in_offboard
 
 PARAMS = load_params()
 GAINS = OnboardGains.from_motor_time_constant(PARAMS.motor_time_constant_s)
@@ -90,8 +90,7 @@ def test_loiter_holds_position_in_wind_after_offboard():
     arm_in_offboard(sim, setpoints=5)
     for _ in range(100):
         s = sim.snapshot()
-        up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
-        sim.set_attitude_target(level, hover * (1.0 + up / 9.81))
+        sim.set_attitude_target(level, altitude_hold_thrust(s, hover))
         for _ in range(10):
             sim.step()
     assert sim.set_mode(4, 3).accepted
@@ -117,8 +116,7 @@ def test_velocity_estimate_follows_the_truth_in_the_jet():
     errs = []
     for k in range(200):
         s = sim.snapshot()
-        up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
-        sim.set_attitude_target(level, min(max(hover * (1.0 + up / 9.81), 0.0), 1.0))
+        sim.set_attitude_target(level, altitude_hold_thrust(s, hover))
         for _ in range(10):
             sim.step()
         if k > 50:

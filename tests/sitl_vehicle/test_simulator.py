@@ -12,6 +12,7 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import PARAM_DESCRIPTIONS, Simulator, VehicleSnapshot
 from sitl_vehicle.wire.params_protocol import ParamTable
+from offboard import altitude_hold_thrust
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
 PARAMS = load_params()
@@ -177,8 +178,7 @@ def test_reported_position_is_the_filtered_estimate_not_the_raw_mocap_sample():
     reported_err = [[], [], []]
     for _ in range(250):                    # 5 s at 50 Hz setpoints, every 2 ms step recorded
         s = sim.snapshot()
-        up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
-        sim.set_attitude_target(LEVEL, min(max(HOVER * (1.0 + up / 9.81), 0.0), 1.0))
+        sim.set_attitude_target(LEVEL, altitude_hold_thrust(s, HOVER))
         for _ in range(10):
             sim.step()
             s = sim.snapshot()

@@ -11,7 +11,7 @@ from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
-from offboard import arm_in_offboard
+from offboard import altitude_hold_thrust, arm_in_offboard
 
 J = (1.5e-4, 1.5e-4, 2.8e-4)
 DT = 0.002
@@ -111,8 +111,7 @@ def test_constant_torque_injected_in_the_dynamics_is_recovered_within_5_percent(
         est, true_aero = [], []
         for _ in range(ticks):
             s = sim.snapshot()
-            up = 4.0 * (s.pos_ned_m[2] + 1.0) + 3.0 * s.vel_ned_m_s[2]
-            sim.set_attitude_target(level, min(max(hover * (1.0 + up / 9.81), 0.0), 1.0))
+            sim.set_attitude_target(level, altitude_hold_thrust(s, hover))
             for _ in range(10):
                 sim.step()
                 s = sim.snapshot()
