@@ -88,10 +88,11 @@ ABORT_MARGIN_S = 10.0
 ABORT_WALL_TIMEOUT_S = 60.0
 """Wall seconds an abort landing may take at most, whatever the vehicle's clock does."""
 MAP_SAVE_PERIOD_S = 1.0
-"""map.npz is rewritten at least this often (wall clock) while recording, so a crash of the ground
-station loses at most a second of it; in real time that is every vehicle second, in lockstep at
-15x every 15 vehicle seconds (each save compresses and fsyncs, ~10 ms). Also saved when the
-outbound ends and when the flight ends."""
+"""map.npz is rewritten at least this often while recording, on both clocks: once a wall second
+(a crash of the ground station loses at most a second of it) and once a vehicle second (a
+lockstep run at 15x writes 15 a wall second; each save compresses and fsyncs, about 2 ms for a
+25 s record, some 2 % of a lockstep flight). Also saved when the outbound ends and when the
+flight ends."""
 LINK_STATUS_EVERY_TICKS = 10
 """The link part of the status snapshot is rebuilt every this many ticks (5 Hz)."""
 AIRFRAME_PARAMS = ("VEH_MOT_TAU_S", "VEH_MASS_KG", "VEH_THR_MAX_N")
@@ -273,6 +274,7 @@ class FlightRunner:
         self.last_t_s = 0.0
         self._legs = {"outbound": _Leg(), "return": _Leg()}
         self._map_saved_wall_s = -math.inf
+        self._map_saved_t_s = -math.inf
         self._map_meta: dict = {}
         self._link_health = LinkHealth()
         self._statustexts: tuple[str, ...] = ()
@@ -494,7 +496,7 @@ class FlightRunner:
 
         if phase == "outbound" and self.stage == "fly":
             self.dmap.append(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, tau_filt)
-            self._maybe_save_map()
+            self._maybe_save_map(t)
         elif phase == "hold" and self._map_meta.get("complete") is False and len(self.dmap):
             self._map_meta["complete"] = True
             self._save_map()
@@ -649,11 +651,13 @@ class FlightRunner:
             fd_est, fd_ff if fd_ff is not None else (0.0, 0.0, 0.0),
             tau if tau is not None else (0.0, 0.0, 0.0), s.true_fd_ned_n))
 
-    def _maybe_save_map(self) -> None:
+    def _maybe_save_map(self, t_s: float) -> None:
+        """Refresh map.npz when a second has passed on the wall clock or the vehicle's (``t_s``)."""
         now = time.monotonic()
-        if now - self._map_saved_wall_s >= MAP_SAVE_PERIOD_S:
+        if now - self._map_saved_wall_s >= MAP_SAVE_PERIOD_S or t_s - self._map_saved_t_s >= MAP_SAVE_PERIOD_S:
             self._save_map()
             self._map_saved_wall_s = now
+            self._map_saved_t_s = t_s
 
     def _save_map(self) -> None:
         self.dmap.save_npz(self.run_dir / "map.npz", dict(self._map_meta, samples=len(self.dmap)))

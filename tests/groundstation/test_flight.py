@@ -130,6 +130,26 @@ def test_map_mode_feeds_the_record_forward_on_the_return_only(flown):
     assert ff["return"] == pytest.approx(BAND_FORCE_N, rel=0.05)
 
 
+def test_map_file_is_refreshed_every_vehicle_second_while_recording(tmp_path, monkeypatch):
+    """The fake runs far faster than real time, so the wall-clock refresh alone would write the
+    map once or twice; every vehicle second (50 samples at 50 Hz) it must be on disk."""
+    from groundstation.method.dmap import DisturbanceMap
+    saved = []
+    real_save = DisturbanceMap.save_npz
+
+    def counting_save(self, path, meta=None):
+        saved.append((len(self), (meta or {}).get("complete")))
+        return real_save(self, path, meta)
+
+    monkeypatch.setattr(DisturbanceMap, "save_npz", counting_save)
+    result, _ = run(tmp_path, mission())
+    assert not result.aborted
+    recording = [n for n, complete in saved if complete is False]
+    assert len(recording) >= 5  # a 5.2 s outbound
+    gaps = np.diff([0] + recording)
+    assert gaps.max() <= 50, gaps
+
+
 def test_pd_return_feeds_nothing_forward(tmp_path):
     result, _ = run(tmp_path, mission(**{"return.mode": "pd"}))
     assert not result.aborted
