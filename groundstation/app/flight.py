@@ -850,6 +850,9 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
             mission, drag_source, drag_warning = _rotor_drag(mission, profile, airframe)
             if drag_warning:
                 warnings.append(drag_warning)
+            elif mission.return_leg.mode == "map":
+                say(f"map: the record is moved to the return's speed with rotor drag "
+                    f"{mission.vehicle.rotor_drag_1_s:.3g} 1/s ({drag_source})")
         except (CommandError, ParamError) as exc:
             raise _SetupRefused(str(exc)) from None
         runner = FlightRunner(mission, session, telemetry, profile, run_dir, _fallback_display(), say,
