@@ -21,14 +21,8 @@ import argparse
 import sys
 from typing import Sequence
 
+from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NO_LINK
 from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
-
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
-EXIT_NO_LINK = 3
-EXIT_ABORTED = 4
-EXIT_INTERNAL = 1
-EXIT_INTERRUPTED = 130
 
 
 def _error(command: str, message: str, code: int) -> int:

@@ -49,6 +49,8 @@ import numpy as np
 import yaml
 
 from groundstation.app import runlog
+from groundstation.app.exitcodes import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED,
+                                         EXIT_NO_LINK, EXIT_OK)
 from groundstation.app.mission import RETURN_MODES, Mission, MissionError, load_mission
 
 STILL_WORLD = "still"
@@ -65,13 +67,6 @@ TIME_MATCH_S = 1e-6
 
 INTERRUPTED_PREFIX = "interrupted"
 """flight.fly's abort reason after Ctrl-C starts with this (the vehicle was landed)."""
-
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
-EXIT_NO_LINK = 3
-EXIT_ABORTED = 4
-EXIT_INTERNAL = 1
-EXIT_INTERRUPTED = 130
 
 
 class ExperimentError(Exception):

@@ -46,6 +46,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as mavlink2
 
 from groundstation.app import runlog
+from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
 from groundstation.app.mission import ROTOR_DRAG_MAX_1_S, Mission, controller_gains
 from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port
 from groundstation.app.status import FlightStatus, LinkHealth
@@ -147,7 +148,7 @@ class FlightResult:
 
     @property
     def exit_code(self) -> int:
-        return 4 if self.aborted else 0
+        return EXIT_ABORTED if self.aborted else EXIT_OK
 
 
 class Abort(Exception):

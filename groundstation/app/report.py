@@ -20,12 +20,11 @@ from rich.console import Console
 from rich.table import Table
 
 from groundstation.app import plots
+from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_OK
 from groundstation.app.runlog import RunFileError, read_flight_csv, read_report
 
 REPORT_FILE = "report.json"
 
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
 
 
 def _fmt(x, fmt: str) -> str:
