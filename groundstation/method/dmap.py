@@ -530,7 +530,15 @@ class MapFeedForward:
         ``pos_ned_m`` moving at ``vel_ned_m_s`` (``None``: no speed correction); ``None`` when the
         horizontal query finds nothing within range (the vertical query falling out of range
         alone leaves the vertical component at zero)."""
-        x_h = self.query_point(t_s, pos_ned_m, reference, self.lookahead_s)
+        # the reference now and one look-ahead on, evaluated once: the query point's offset and
+        # the velocity change the speed correction needs both come from them
+        x_h = np.asarray(pos_ned_m, dtype=float)
+        dv_ref = np.zeros(3)
+        if self.lookahead_s:
+            p_now, v_now, _ = reference.kinematics(t_s)
+            p_ahead, v_ahead, _ = reference.kinematics(t_s + self.lookahead_s)
+            x_h = x_h + (p_ahead - p_now)
+            dv_ref = v_ahead - v_now
         s_h = self.dmap.query(x_h, self.lookup, self.k, self.max_distance_m, self.power)
         if s_h is None:
             return None
@@ -540,9 +548,8 @@ class MapFeedForward:
             force = s_h.force_ned_n.copy()
             force[2] = 0.0 if s_v is None else s_v.force_ned_n[2]
             s_h = MapSample(force, s_h.torque_frd_nm, s_h.distance_m, s_h.index, s_h.vel_ned_m_s)
-        if vel_ned_m_s is None or not self.rotor_drag_1_s:
+        if vel_ned_m_s is None:
             return s_h
-        dv_ref = reference.kinematics(t_s + self.lookahead_s)[1] - reference.kinematics(t_s)[1]
         return self.at_velocity(s_h, np.asarray(vel_ned_m_s, dtype=float) + dv_ref)
 
     def lookup_here(self, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float] | None = None) -> MapSample | None:
