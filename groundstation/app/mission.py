@@ -18,6 +18,9 @@ to the return's speed; left out, the autopilot's own parameter, PX4 ``EKF2_MCOEF
 ``EK3_DRAG_MCOEF``, else 0), ``controller.acc_lead_s``/``vertical_acc_lead_s`` (how far ahead the reference
 acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residual filter),
 ``estimator.bias_cutoff_hz`` (accelerometer-bias estimate; null turns it off),
+``estimator.observer``, ``position_noise_m`` and ``disturbance_walk_m_s2`` (the disturbance
+observer that fuses eq. 7 with the position, ``method.observer``; false flies the paper's
+low-pass filters),
 ``map.vertical_lookahead_s`` (look-ahead of the vertical force) and ``signing_key_file`` (MAVLink 2
 signing; a relative path is relative to the mission file).
 """
@@ -29,6 +32,7 @@ from dataclasses import dataclass, field, replace
 
 from groundstation.link.connection import ConnectionUrlError, parse_connection_url
 from groundstation.method import control, dmap, estimation, return_modes
+from groundstation.method import observer as observer_method
 from windback_schema import Checker, SchemaError
 
 Vec3 = tuple[float, float, float]
@@ -145,6 +149,12 @@ class EstimatorSpec:
     torque_cutoff_hz: float = estimation.DEFAULT_TORQUE_CUTOFF_HZ
     residual_cutoff_hz: float = estimation.DEFAULT_RESIDUAL_CUTOFF_HZ
     bias_cutoff_hz: float | None = estimation.DEFAULT_BIAS_CUTOFF_HZ  # accelerometer bias; None: off
+    # the live estimate: the disturbance observer (method.observer), or False for the paper's
+    # eq. (7) low-pass and eq. (10) residual low-pass
+    observer: bool = True
+    # noise of the position the vehicle reports, m per sample; None: the observer does not use it
+    position_noise_m: float | None = observer_method.DEFAULT_POSITION_NOISE_M
+    disturbance_walk_m_s2: float = observer_method.DEFAULT_DISTURBANCE_WALK_M_S2  # change per tick, rms
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,12 @@ def _boolean(c: Checker, value: Any, key: str) -> bool | None:
     raise c.fail(key, f"must be true or false, got {kind(value)}")
 
 
+def _flag(c: Checker, value: Any, key: str) -> bool:
+    if isinstance(value, bool):
+        return value
+    raise c.fail(key, f"must be true or false, got {kind(value)}")
+
+
 def check_link(c: Checker, spec: SitlSpec, key: str) -> SitlSpec:
     """The SITL radio's own rule (``sitl --link-jitter-ms``): the jitter may not exceed the delay."""
     for name, lo, hi in (("link_loss", 0.0, 1.0), ("link_delay_ms", 0.0, math.inf), ("link_jitter_ms", 0.0, math.inf)):
@@ -172,6 +178,9 @@ _ESTIMATOR = Record(EstimatorSpec, {
     "torque_cutoff_hz": Number(gt=0.0),
     "residual_cutoff_hz": Number(gt=0.0),
     "bias_cutoff_hz": Nullable(Number(gt=0.0)),
+    "observer": _flag,
+    "position_noise_m": Nullable(Number(gt=0.0)),
+    "disturbance_walk_m_s2": Number(gt=0.0),
 })
 _MAP = Record(MapSpec, {
     "lookup": Choice(LOOKUPS),

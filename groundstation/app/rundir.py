@@ -166,6 +166,8 @@ class FlightFacts:
     setpoint_resends: int = 0
     warnings: tuple[str, ...] = ()
     response_lag: dict | None = None  # method.response.LeadSchedule.as_dict()
+    # the observer's accelerometer noise at the return's start, m/s^2 per sample, NED (measured, floor)
+    accel_noise_m_s2: tuple[tuple[float, float, float], float] | None = None
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -199,7 +201,12 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                 "samples": facts.map_samples},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
-                      "bias_cutoff_hz": mission.estimator.bias_cutoff_hz},
+                      "bias_cutoff_hz": mission.estimator.bias_cutoff_hz,
+                      "observer": mission.estimator.observer,
+                      "position_noise_m": mission.estimator.position_noise_m,
+                      "disturbance_walk_m_s2": mission.estimator.disturbance_walk_m_s2,
+                      "accel_noise_m_s2": (list(facts.accel_noise_m_s2[0]) if facts.accel_noise_m_s2 else None),
+                      "accel_noise_floor_m_s2": (facts.accel_noise_m_s2[1] if facts.accel_noise_m_s2 else None)},
         "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n,
                     "motor_time_constant_s": facts.motor_time_constant_s,
                     "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source},

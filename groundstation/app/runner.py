@@ -47,7 +47,8 @@ from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
-from groundstation.method.frames import euler_to_quat
+from groundstation.method.frames import euler_to_quat, quat_to_rotmat
+from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
 from groundstation.method.velocity import PositionVelocity, VelocityCheck
@@ -63,11 +64,18 @@ def _v3(a) -> tuple[float, float, float]:
 
 class DisturbanceEstimate:
     """The live estimates one tick needs: eq. (7)'s force with the commanded thrust through the
-    motor lag, the filtered onboard torque estimate, and whether the vehicle is off the ground."""
+    motor lag, fused with the position by the disturbance observer (unless the mission asks for
+    the paper's low-pass), the filtered onboard torque estimate, and whether the vehicle is off
+    the ground."""
 
     def __init__(self, mission: Mission, motor_time_constant_s: float):
         v, est = mission.vehicle, mission.estimator
+        self.mass_kg = v.mass_kg
         self.force = estimation.ForceEstimator(v.mass_kg, est.force_cutoff_hz, TICK_S, bias_cutoff_hz=est.bias_cutoff_hz)
+        self.observer = (DisturbanceObserver(est.force_cutoff_hz, est.disturbance_walk_m_s2, est.position_noise_m, TICK_S)
+                         if est.observer else None)
+        self.observer_input: ObserverInput | None = None  # this tick's, for the return mode
+        self._u_prev: np.ndarray | None = None  # thrust and gravity acceleration at the previous tick
         self.torque = estimation.TorqueFilter(est.torque_cutoff_hz, TICK_S)
         self.motor = estimation.MotorThrustModel(motor_time_constant_s, TICK_S, 0.0)
         self.motor_time_constant_s = motor_time_constant_s
@@ -84,16 +92,33 @@ class DisturbanceEstimate:
         self.motor.advance(self._in_flight[0])
 
     def update(self, s: TickSample, height_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Update eq. (7); returns (filtered, raw) force, NED, N. Restarts from zero at lift-off
-        (forget the ground's normal force)."""
+        """Update eq. (7) and the observer; returns (estimate, eq. 7 raw) force, NED, N. Restarts
+        from zero at lift-off (forget the ground's normal force)."""
         airborne = height_m > landing.GROUND_CLEARANCE_M
-        if airborne and not self.airborne:
+        lift_off = airborne and not self.airborne
+        if lift_off:
             self.force.reset(NO_FORCE)
         self.airborne = airborne
         since_s = None if self._prev_ms is None else (s.time_ms - self._prev_ms) / 1000.0
         self._prev_ms = s.time_ms
         fd = self.force.update(s.accel_frd_m_s2, s.q_wxyz, self.motor.thrust_n, s.vel_ned_m_s, since_s)
-        return fd, self.force.raw
+        raw = self.force.raw
+        if self.observer is None or not airborne:
+            self.observer_input = None
+            return fd, raw
+        R = quat_to_rotmat(s.q_wxyz)
+        u_now = -self.motor.thrust_n / self.mass_kg * R[:, 2]
+        u_now[2] += estimation.GRAVITY_M_S2
+        # the thrust over the period just ended: the mean of its ends (trapezoid)
+        u = u_now if self._u_prev is None else 0.5 * (u_now + self._u_prev)
+        self._u_prev = u_now
+        if lift_off:
+            self.observer.start(s.pos_ned_m, s.vel_ned_m_s)
+            self.observer_input = None
+            return np.zeros(3), raw
+        self.observer_input = ObserverInput(s.pos_ned_m, raw / self.mass_kg if s.imu_samples > 0 else None, u, since_s)
+        d = self.observer.update(s.pos_ned_m, self.observer_input.z_ned_m_s2, u, since_s)
+        return self.mass_kg * d, raw
 
 
 class FlightRunner:
@@ -140,6 +165,7 @@ class FlightRunner:
         self._phase = ""  # the reference's phase at the last tick flown
         self.velocity_check = VelocityCheck()
         self.position_velocity = PositionVelocity()
+        self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
 
     @property
     def aborted(self) -> bool:
@@ -270,6 +296,11 @@ class FlightRunner:
                 self.say(f"response lag {self.timing.leads.lag_s:.3f} s, {self.timing.leads.source}: acceleration lead "
                          f"{self.timing.leads.acc_lead_s:.3f} s, map look-ahead {self.timing.leads.lookahead_s:.3f} s")
                 ref = self.reference.sample(t, self.timing.leads.acc_lead_s, c.vertical_acc_lead_s)
+            if ref.phase == "return" and self.estimate.observer is not None:
+                obs = self.estimate.observer
+                self.accel_noise = (tuple(float(x) for x in obs.measured_noise_m_s2), obs.noise_floor_m_s2)
+                self.say("accelerometer noise " + "/".join(f"{x:.3f}" for x in self.accel_noise[0])
+                         + f" m/s^2 per sample (N/E/D; the observer's floor {obs.noise_floor_m_s2:.3f})")
         if t >= self.reference.duration_s:
             self.stage = "touchdown"
             self.stage_start_ms = s.time_ms
@@ -286,9 +317,10 @@ class FlightRunner:
                 dmap=self.files.dmap, reference=self.reference,
                 map=MapOptions(mp.lookup, mp.k, mp.max_distance_m, self.timing.leads.lookahead_s, mp.vertical_lookahead_s),
                 residual_cutoff_hz=m.estimator.residual_cutoff_hz, tick_s=TICK_S, mass_kg=m.vehicle.mass_kg,
-                rotor_drag_1_s=m.vehicle.rotor_drag_1_s or 0.0, fd_est_ned_n=fd_est))
+                rotor_drag_1_s=m.vehicle.rotor_drag_1_s or 0.0, fd_est_ned_n=fd_est, observer=self.estimate.observer))
         try:
-            return self.return_mode.force(ReturnTick(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, fd_raw, s.true_fd_ned_n))
+            return self.return_mode.force(ReturnTick(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, fd_raw, s.true_fd_ned_n,
+                                                     self.estimate.observer_input))
         except ReturnModeError as exc:
             raise Abort(str(exc)) from None
 
@@ -376,6 +408,7 @@ class FlightRunner:
                                   motor_time_constant_s=self.estimate.motor_time_constant_s, ticks=t.ticks,
                                   vehicle_time_s=t.vehicle_time_s, wall_time_s=t.wall_time_s,
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
+                                  accel_noise_m_s2=self.accel_noise,
                                   response_lag=dict(self.timing.as_dict(), velocity_slope=self.velocity_check.slope(),
                                                     velocity_source="vehicle" if self.velocity_check.agrees()
                                                     else "position derivative"),

@@ -25,6 +25,7 @@ import numpy as np
 
 from groundstation.method.dmap import DisturbanceMap, MapFeedForward
 from groundstation.method.estimation import ReturnForceEstimator
+from groundstation.method.observer import DisturbanceObserver, ObserverInput, ReturnObserver
 
 
 class ReturnModeError(RuntimeError):
@@ -41,6 +42,7 @@ class ReturnTick:
     fd_est_ned_n: np.ndarray  # live eq. (7) estimate, low-passed
     fd_raw_ned_n: np.ndarray  # live eq. (7) estimate, unfiltered
     fd_true_ned_n: Sequence[float] | None  # TRUE_FD from the simulator, None on a real vehicle
+    observer_input: ObserverInput | None = None  # the tick's measurements, when the flight runs an observer
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,7 @@ class ReturnContext:
     mass_kg: float
     rotor_drag_1_s: float  # rotor momentum-drag coefficient mu, 1/s (0: no speed correction)
     fd_est_ned_n: np.ndarray  # the live estimate just before the return (the map's residual starts from it)
+    observer: DisturbanceObserver | None = None  # the live observer (None: the paper's low-pass filters)
 
 
 class ReturnMode(Protocol):
@@ -123,7 +126,7 @@ class MapReturn:
     name: ClassVar[str] = "map"
     needs_truth: ClassVar[bool] = False
 
-    def __init__(self, feed_forward: MapFeedForward, estimator: ReturnForceEstimator, reference):
+    def __init__(self, feed_forward: MapFeedForward, estimator: ReturnForceEstimator | ReturnObserver, reference):
         self.feed_forward = feed_forward
         self.estimator = estimator
         self.reference = reference
@@ -131,7 +134,10 @@ class MapReturn:
     @classmethod
     def start(cls, ctx: ReturnContext) -> "MapReturn":
         m = ctx.map
-        estimator = ReturnForceEstimator(ctx.residual_cutoff_hz, ctx.tick_s, initial_estimate_ned_n=ctx.fd_est_ned_n)
+        if ctx.observer is not None:
+            estimator = ReturnObserver(ctx.observer, ctx.mass_kg, ctx.fd_est_ned_n)
+        else:
+            estimator = ReturnForceEstimator(ctx.residual_cutoff_hz, ctx.tick_s, initial_estimate_ned_n=ctx.fd_est_ned_n)
         feed_forward = MapFeedForward(ctx.dmap, m.lookup, m.k, m.max_distance_m, m.lookahead_s,
                                       m.vertical_lookahead_s, rotor_drag_1_s=ctx.rotor_drag_1_s, mass_kg=ctx.mass_kg)
         return cls(feed_forward, estimator, ctx.reference)
@@ -140,7 +146,13 @@ class MapReturn:
         ahead = self.feed_forward.lookup_at(tick.t_s, tick.pos_ned_m, self.reference, tick.vel_ned_m_s)
         here = self.feed_forward.lookup_here(tick.pos_ned_m, tick.vel_ned_m_s)  # the residual's reference
         fd_ff = None if ahead is None else ahead.force_ned_n
-        used = self.estimator.update(tick.fd_raw_ned_n, fd_ff, None if here is None else here.force_ned_n)
+        fd_here = None if here is None else here.force_ned_n
+        if isinstance(self.estimator, ReturnObserver):
+            if tick.observer_input is None:
+                raise ReturnModeError("return mode map: the observer got no measurements this tick")
+            used = self.estimator.update(tick.observer_input, fd_ff, fd_here)
+        else:
+            used = self.estimator.update(tick.fd_raw_ned_n, fd_ff, fd_here)
         return ReturnForce(used, fd_ff)
 
 
