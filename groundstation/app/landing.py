@@ -78,7 +78,7 @@ def tick_touchdown(r: "FlightRunner", s: TickSample) -> None:
             return
         td.ramp_start_ms = s.time_ms
         td.thrust_n = r.sender.applied_thrust_n
-    fd_est, _ = r.estimate.update(s, height)
+    fd_est, _ = r.estimate.update(s, height, r.velocity(s))
     r.estimate.torque.update(s.tau_d_frd_nm)
     ramp = max(0.0, 1.0 - (s.time_ms - td.ramp_start_ms) / 1000.0 / TOUCHDOWN_RAMP_S)
     vehicle = r.session.vehicle
@@ -104,7 +104,7 @@ def tick_touchdown(r: "FlightRunner", s: TickSample) -> None:
 def tick_disarm(r: "FlightRunner", s: TickSample) -> None:
     t = r.ref_time_s(s)
     height = r.height_m(s)
-    fd_est, _ = r.estimate.update(s, height)
+    fd_est, _ = r.estimate.update(s, height, r.velocity(s))
     ref = landing_ref(r, t)
     vehicle = r.session.vehicle
     elapsed_s = (s.time_ms - r.stage_start_ms) / 1000.0

@@ -125,6 +125,9 @@ def _connect(session: Session, telemetry: Telemetry, mission: Mission, profile: 
         say(f"parameter {change}")
     names = AIRFRAME_PARAMS + tuple(p for p in (profile.rotor_drag_param, profile.spool_time_param) if p)
     airframe = session.read_params(names, AIRFRAME_PARAMS_TIMEOUT_S)
+    if profile.simulated_drag_params and not any(n in airframe for n in AIRFRAME_PARAMS):
+        # not windback's SITL (which publishes its airframe): perhaps an autopilot simulating itself
+        airframe.update(session.read_params(profile.simulated_drag_params, AIRFRAME_PARAMS_TIMEOUT_S))
     v = mission.vehicle
     for name, ours, what in (("VEH_MASS_KG", v.mass_kg, "vehicle.mass_kg"),
                              ("VEH_THR_MAX_N", v.max_thrust_n, "vehicle.max_thrust_n")):
@@ -138,12 +141,20 @@ def _connect(session: Session, telemetry: Telemetry, mission: Mission, profile: 
 
 def rotor_drag(mission: Mission, profile: AutopilotProfile, airframe: dict[str, float]):
     """The rotor momentum-drag coefficient the return's map lookup uses (1/s): the mission's
-    ``vehicle.rotor_drag_1_s``, else the autopilot's own parameter (PX4 ``EKF2_MCOEF``, ArduPilot
+    ``vehicle.rotor_drag_1_s``, else the drag of an autopilot simulating its own physics (PX4 SIH:
+    ``SIH_KDV / SIH_MASS``), else the autopilot's own parameter (PX4 ``EKF2_MCOEF``, ArduPilot
     ``EK3_DRAG_MCOEF``), else 0 (the record fed forward at the speed it was taken at).
     Returns ``(mission with it set, where it came from, a warning or None)``."""
     v = mission.vehicle
     if v.rotor_drag_1_s is not None:
         return mission, "mission vehicle.rotor_drag_1_s", None
+    if profile.simulated_drag_params:
+        kd_name, mass_name = profile.simulated_drag_params
+        kd, mass = airframe.get(kd_name), airframe.get(mass_name)
+        if kd is not None and mass is not None and math.isfinite(kd) and math.isfinite(mass) and kd >= 0.0 \
+                and mass > 0.0 and kd / mass <= ROTOR_DRAG_MAX_1_S:
+            return (replace(mission, vehicle=replace(v, rotor_drag_1_s=kd / mass)),
+                    f"vehicle {kd_name} / {mass_name}, its simulated drag", None)
     name = profile.rotor_drag_param
     value = airframe.get(name) if name else None
     warning = None

@@ -91,9 +91,10 @@ class DisturbanceEstimate:
             self._in_flight.popleft()
         self.motor.advance(self._in_flight[0])
 
-    def update(self, s: TickSample, height_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """Update eq. (7) and the observer; returns (estimate, eq. 7 raw) force, NED, N. Restarts
-        from zero at lift-off (forget the ground's normal force)."""
+    def update(self, s: TickSample, height_m: float, vel_ned_m_s) -> tuple[np.ndarray, np.ndarray]:
+        """Update eq. (7) and the observer with the velocity the controller uses (the vehicle's, or
+        its position's derivative where the two disagree); returns (estimate, eq. 7 raw) force,
+        NED, N. Restarts from zero at lift-off (forget the ground's normal force)."""
         airborne = height_m > landing.GROUND_CLEARANCE_M
         lift_off = airborne and not self.airborne
         if lift_off:
@@ -101,7 +102,7 @@ class DisturbanceEstimate:
         self.airborne = airborne
         since_s = None if self._prev_ms is None else (s.time_ms - self._prev_ms) / 1000.0
         self._prev_ms = s.time_ms
-        fd = self.force.update(s.accel_frd_m_s2, s.q_wxyz, self.motor.thrust_n, s.vel_ned_m_s, since_s)
+        fd = self.force.update(s.accel_frd_m_s2, s.q_wxyz, self.motor.thrust_n, vel_ned_m_s, since_s)
         raw = self.force.raw
         if self.observer is None or not airborne:
             self.observer_input = None
@@ -113,7 +114,7 @@ class DisturbanceEstimate:
         u = u_now if self._u_prev is None else 0.5 * (u_now + self._u_prev)
         self._u_prev = u_now
         if lift_off:
-            self.observer.start(s.pos_ned_m, s.vel_ned_m_s)
+            self.observer.start(s.pos_ned_m, vel_ned_m_s)
             self.observer_input = None
             return np.zeros(3), raw
         self.observer_input = ObserverInput(s.pos_ned_m, raw / self.mass_kg if s.imu_samples > 0 else None, u, since_s)
@@ -325,7 +326,8 @@ class FlightRunner:
             raise Abort(str(exc)) from None
 
     def control(self, s: TickSample, t: float, ref: ReferenceSample, phase: str) -> None:
-        fd_est, fd_raw = self.estimate.update(s, self.height_m(s))
+        vel = self.velocity(s)
+        fd_est, fd_raw = self.estimate.update(s, self.height_m(s), vel)
         tau = s.tau_d_frd_nm
         tau_filt = self.estimate.torque.update(tau)
         flying = self.stage == "fly"
@@ -337,12 +339,6 @@ class FlightRunner:
             fd_used, fd_ff = answer.subtract_ned_n, answer.fed_forward_ned_n
         else:
             fd_used = fd_est
-        self.velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
-        vel = self.position_velocity.update(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
-        if self.velocity_check.agrees():
-            vel = s.vel_ned_m_s
-        else:  # the vehicle's horizontal velocity disagrees with its position (method.velocity)
-            vel = (vel[0], vel[1], s.vel_ned_m_s[2])
         cmd = self.controller.update(s.pos_ned_m, vel, ref, self.yaw_rad, fd_used)
         self.send(cmd.q_wxyz, cmd.thrust_n, s.time_ms)
         if flying and self.estimate.airborne:
@@ -360,6 +356,16 @@ class FlightRunner:
         self.publish(s, t, ref, phase, err, fd_est, fd_ff, cmd.thrust_n)
         if flying:
             check_in_flight(self.mission.safety, s.pos_ned_m, err)
+
+    def velocity(self, s: TickSample):
+        """The velocity this tick flies on: the vehicle's, or its position's derivative horizontally
+        where the two disagree (method.velocity). The controller damps on it, and the estimate
+        differentiates it (the accelerometer bias) and starts its observer from it."""
+        self.velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
+        vel = self.position_velocity.update(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
+        if self.velocity_check.agrees():
+            return s.vel_ned_m_s
+        return (vel[0], vel[1], s.vel_ned_m_s[2])
 
     # -- abort ---------------------------------------------------------------------------------
     def _abort(self, exc: Abort) -> None:

@@ -90,6 +90,10 @@ class AutopilotProfile:
         ``vehicle.rotor_drag_1_s`` overrides it).
     arming_delay_s : vehicle seconds after the arming ACK during which the motors do not spin
         whatever is commanded (ArduCopter: ``ARMING_DELAY_SEC`` = 2 s, ArduCopter/config.h).
+    simulated_drag_params : (drag, mass) parameters of an autopilot that simulates its own physics
+        (PX4 SIH: linear drag ``D = -SIH_KDV v`` in N/(m/s), ``SIH_MASS`` in kg): where the vehicle
+        has them, their ratio is its true linear drag (1/s), used before ``rotor_drag_param``
+        (the estimator's model of it).
     spool_time_param : parameter holding the motors' spool-up time, s (ArduPilot
         ``MOT_SPOOL_TIME``, default 0.5 s): the first positive thrust after arming spools the motors
         up over this time before they follow the command. The take-off waits for both.
@@ -107,6 +111,7 @@ class AutopilotProfile:
     required_params: tuple[ParamRequirement, ...] = ()
     hover_throttle_param: str | None = None
     rotor_drag_param: str | None = None
+    simulated_drag_params: tuple[str, str] | None = None
     arming_delay_s: float = 0.0
     spool_time_param: str | None = None
     mode_names: tuple[tuple[int, str], ...] = field(default=(), repr=False)
@@ -143,6 +148,8 @@ PX4 = AutopilotProfile(
     attitude_type_mask=ATTITUDE_IGNORE_BODY_RATES,
     stream_before_offboard_s=0.5,
     rotor_drag_param="EKF2_MCOEF",  # PX4 EKF2: propeller momentum drag, 1/s (default 0.15, 0..1)
+    # PX4 SIH (src/modules/simulation/simulator_sih): quadx drag Fa = -SIH_KDV v_E (default 1.0 N/(m/s))
+    simulated_drag_params=("SIH_KDV", "SIH_MASS"),
 )
 
 ARDUPILOT = AutopilotProfile(

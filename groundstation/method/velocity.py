@@ -25,8 +25,10 @@ WINDOW_S = 0.5
 """Window of the agreement's slope, s: long against the position's noise (1 mm / 0.5 s = 2 mm/s)."""
 AGREEMENT = (0.8, 1.25)
 """Slopes inside this range count as agreement, the vehicle's velocity is used."""
-MIN_WINDOWS = 20
-"""Windows needed for a verdict (10 s at 0.5 s)."""
+MIN_WINDOWS = 6
+"""Windows needed for a verdict (3 s at 0.5 s): PX4 SIH's slopes (0.4-0.7 in most flights) lie
+far outside :data:`AGREEMENT` after that, and the take-off must not be flown on a wrong velocity
+for longer (with 20 windows the verdict came 10 s into a 12 s take-off)."""
 MIN_SPEED_RMS_M_S = 0.02
 """Below this rms of the mean velocity the vehicle has not moved enough to tell."""
 DERIVATIVE_CUTOFF_HZ = 3.0

@@ -38,6 +38,19 @@ def test_the_autopilots_own_parameter_is_used_when_the_mission_leaves_it_out():
     assert m.vehicle.rotor_drag_1_s == 0.2 and source == "vehicle EK3_DRAG_MCOEF"
 
 
+def test_px4_sih_s_simulated_drag_is_the_vehicle_s_own():
+    # SIH's quadx drag is Fa = -SIH_KDV v (N/(m/s)): over SIH_MASS it is the vehicle's 1/s, exactly,
+    # where EKF2_MCOEF is only the estimator's model of it
+    sih = {"EKF2_MCOEF": 0.15, "SIH_KDV": 1.0, "SIH_MASS": 1.25}
+    m, source, warning = preflight.rotor_drag(mission(), get_profile("px4"), sih)
+    assert m.vehicle.rotor_drag_1_s == pytest.approx(0.8) and "SIH_KDV" in source and warning is None
+    # an unusable pair (mass 0, or a drag beyond the mission key's range) falls back to EKF2_MCOEF
+    for bad in ({"SIH_MASS": 0.0}, {"SIH_KDV": 5.0}):
+        m, source, _ = preflight.rotor_drag(mission(), get_profile("px4"), dict(sih, **bad))
+        assert m.vehicle.rotor_drag_1_s == 0.15 and source == "vehicle EKF2_MCOEF"
+    assert preflight.rotor_drag(mission({"rotor_drag_1_s": 0.3}), get_profile("px4"), sih)[0].vehicle.rotor_drag_1_s == 0.3
+
+
 @pytest.mark.parametrize("params", [{}, {"EKF2_MCOEF": -1.0}, {"EKF2_MCOEF": float("nan")}, {"EKF2_MCOEF": 5.0}])
 def test_no_usable_parameter_means_no_speed_correction_and_a_warning_for_map(params):
     m, source, warning = preflight.rotor_drag(mission(), get_profile("px4"), params)

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.method.velocity import PositionVelocity, VelocityCheck
+from groundstation.method.velocity import MIN_WINDOWS, WINDOW_S, PositionVelocity, VelocityCheck
 
 
 def fly(check, velocity_scale, seconds=20.0, noise=0.0, seed=1):
@@ -35,8 +35,11 @@ def test_a_velocity_twice_the_positions_change_is_not_used():
 
 def test_no_verdict_before_enough_windows_or_motion():
     check = VelocityCheck()
-    fly(check, 2.2, seconds=5.0)
+    fly(check, 2.2, seconds=MIN_WINDOWS * WINDOW_S - 0.1)  # one window short of a verdict
     assert check.slope() is None and check.agrees()
+    soon = VelocityCheck()
+    fly(soon, 2.2, seconds=MIN_WINDOWS * WINDOW_S + 0.1)  # and a verdict as soon as there are enough
+    assert soon.slope() is not None and not soon.agrees()
     still = VelocityCheck()
     for k in range(1000):
         still.add(20 * k, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0))
