@@ -8,11 +8,15 @@ what kind it was (DESIGN "Command line"):
   file, the key and the problem)
 - 3 no link: no vehicle heartbeat in time, a connection that cannot be opened, a SITL that
   would not start
-- 4 the flight was aborted (safety, a refused command, Ctrl-C); the run directory is written
+- 4 the flight was aborted (safety, a refused command, Ctrl-C, SIGTERM or SIGHUP); the run
+  directory is written
+- 128 + the signal's number (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) when stopped before the
+  flight began; the run directory says so
 
-``gcs experiment`` exits the same way (4: a flight aborted, its figures leave it out), with 130
-for Ctrl-C (the flight in progress lands, no more are flown) and 1 when a flight and its
-still-air twin do not tick in step.
+SIGTERM and SIGHUP are handled as Ctrl-C is (``stop_signals``). ``gcs experiment`` exits the
+same way (4: a flight aborted, its figures leave it out), with 130 when interrupted (the flight
+in progress lands, no more are flown) and 1 when a flight and its still-air twin do not tick in
+step.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from typing import Sequence
 from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NO_LINK
 from groundstation.app.experiment import DEFAULT_FIRST_SEED, DEFAULT_REPEATS, DEFAULT_VARIANTS
 from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
+from groundstation.app.stop_signals import interrupt_exit_code, interrupt_reason, stop_signals_interrupt
 
 
 def _error(command: str, message: str, code: int) -> int:
@@ -139,9 +144,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2), message already printed
         return int(exc.code) if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
-        return int(args.func(args))
-    except KeyboardInterrupt:
-        return _error("gcs", "interrupted", EXIT_INTERRUPTED)
+        with stop_signals_interrupt():
+            return int(args.func(args))
+    except KeyboardInterrupt as exc:
+        return _error("gcs", interrupt_reason(exc), interrupt_exit_code(exc))
 
 
 def _link_arguments(p: argparse.ArgumentParser) -> None:
@@ -217,8 +223,8 @@ def _fly(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_NO_LINK)
     except SitlError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
-    except KeyboardInterrupt:
-        return _error(cmd, "interrupted", EXIT_INTERRUPTED)
+    except KeyboardInterrupt as exc:
+        return _error(cmd, interrupt_reason(exc), interrupt_exit_code(exc))
     except Exception as exc:  # a bug: still one line, with the type
         return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
     try:

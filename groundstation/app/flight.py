@@ -23,6 +23,7 @@ from groundstation.app.mission import Mission
 from groundstation.app.runner import FlightRunner
 from groundstation.app.safety import Abort
 from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port
+from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.connection import Connection, LinkError, PymavlinkTransport, load_signing_key
 from groundstation.link.profiles import get_profile
 from groundstation.link.session import NoLinkError, Session
@@ -108,7 +109,9 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
         say(f"starting sitl: world {cfg.world}, seed {cfg.seed}{', lockstep' if cfg.lockstep else ''}{radio}")
         try:
             sitl.start()
-        except BaseException:
+        except BaseException:  # a stop signal may arrive just after the child started: stop it too
+            sitl.stop()
+            sitl.cleanup_log()
             transport.close()
             raise
         return transport, f"udpin:127.0.0.1:{port}", sitl
@@ -171,9 +174,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
                               world=mission.sitl.world if options.sitl else None,
                               ready_timeout_s=options.ready_timeout_s,
                               spin_up_s=(profile.arming_delay_s, ready.spin_up_s))
-        runner.warnings.extend(ready.warnings)
-        for w in ready.warnings:
-            say(f"warning: {w}")
+        runner.warnings.extend(ready.warnings)  # the display shows each once
         display = _make_display(options, console)
         runner.display = display
         display.start()
@@ -193,11 +194,12 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
             display.stop(runner.final_status() if runner is not None else None)
             display = None
         _finish(connection, sitl)
-        if runner is not None:  # a bug mid-flight: keep what was flown
-            try:
-                report(True, f"internal error: {type(exc).__name__}: {exc}")
-            except Exception as write_exc:  # noqa: BLE001 - the original error is the one raised
-                say(f"warning: report.json not written: {write_exc}")
+        # the run directory says why there is no flight (no heartbeat, a SITL that would not
+        # start, an interrupt while connecting) or why it ended (a bug mid-flight: keep what was flown)
+        try:
+            report(True, failure_reason(exc))
+        except Exception as write_exc:  # noqa: BLE001 - the original error is the one raised
+            say(f"warning: report.json not written: {write_exc}")
         raise
     if display is not None:
         display.stop(runner.final_status())
@@ -207,6 +209,17 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         rundir.write_plots(run_dir, say)
     return FlightResult(run_dir, result, runner.aborted, runner.abort_reason, runner.times.vehicle_time_s,
                         runner.times.wall_time_s, runner.times.ticks)
+
+
+def failure_reason(exc: BaseException) -> str:
+    """report.json's ``abort_reason`` for an exception that ended ``fly``: the error's own
+    message where it is an expected one (it names the link, the SITL or the signal), else
+    ``internal error: TYPE: MESSAGE``."""
+    if isinstance(exc, KeyboardInterrupt):
+        return interrupt_reason(exc)
+    if isinstance(exc, (NoLinkError, LinkError, SitlError)):
+        return f"did not start: {exc}"
+    return f"internal error: {type(exc).__name__}: {exc}"
 
 
 def _finish(connection: Connection | None, sitl: SitlProcess | None) -> None:

@@ -42,6 +42,7 @@ from groundstation.app import landing, preflight, rundir, runlog, takeoff
 from groundstation.app.mission import Mission, controller_gains
 from groundstation.app.safety import Abort, check_in_flight
 from groundstation.app.status_publisher import StatusPublisher
+from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.profiles import AttitudeSetpointSender, AutopilotProfile, SetpointError
 from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock
@@ -181,7 +182,8 @@ class FlightRunner:
 
     # -- driving -------------------------------------------------------------------------------
     def run(self) -> None:
-        """Fly until done or aborted. KeyboardInterrupt lands like a safety abort (a second one stops)."""
+        """Fly until done or aborted. KeyboardInterrupt (Ctrl-C, or SIGTERM/SIGHUP through
+        ``stop_signals``) lands like a safety abort (a second one stops)."""
         try:
             try:
                 self.send_idle(0)
@@ -192,8 +194,8 @@ class FlightRunner:
                 self._loop()
             except Abort as exc:
                 self._abort(exc)
-            except KeyboardInterrupt:
-                self._abort(Abort("interrupted by the user (Ctrl-C)"))
+            except KeyboardInterrupt as exc:
+                self._abort(Abort(interrupt_reason(exc)))
         finally:
             self.warnings.extend(self.files.close())
 

@@ -5,6 +5,13 @@ as a separate program, the ``sitl`` console script installed next to the running
 PATH, or ``python -m sitl_vehicle.wire.cli`` as a last resort), and always stopped: terminate,
 then kill if it has not exited within ``STOP_TIMEOUT_S``. Its output goes to a log file whose
 last lines are quoted when it fails.
+
+The child runs in a session of its own (a Ctrl-C in the terminal reaches only ``gcs``, which
+lands the vehicle before it stops the child), so it must not outlive us when we cannot stop it
+(``kill -9``, a crash): it is started with ``sitl --parent-pid <our pid>`` and stops by itself,
+as on SIGTERM, within a second of our exit. That is a watch on the parent in the child, chosen
+over Linux's ``PR_SET_PDEATHSIG``: it works on every POSIX system, and PDEATHSIG fires when the
+*thread* that started the child ends, not the process.
 """
 
 from __future__ import annotations
@@ -86,7 +93,8 @@ class SitlProcess:
 
     def __init__(self, config: SitlConfig, command: list[str] | None = None, log_path: str | os.PathLike | None = None):
         self.config = config
-        self.command = (command or sitl_command()) + config.args()
+        # the child stops when we are gone (module docstring)
+        self.command = (command or sitl_command()) + config.args() + ["--parent-pid", str(os.getpid())]
         self._own_log = log_path is None
         if log_path is None:
             fd, name = tempfile.mkstemp(prefix="windback-sitl-", suffix=".log")

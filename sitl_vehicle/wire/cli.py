@@ -3,19 +3,23 @@
     sitl [--world NAME|PATH] [--lockstep] [--seed N] [--api-url URL] [--gcs-url URL]
          [--signing-key-file F] [--spawn N,E[,D]] [--params FILE] [--[no-]vibration]
          [--home LAT,LON,ALT] [--link-loss P] [--link-delay-ms D] [--link-jitter-ms J]
+         [--parent-pid PID]
 
-Exit codes: 0 stopped by SIGINT/SIGTERM; 2 bad input (the message names the file/option,
-the key and the problem).
+Exit codes: 0 stopped by SIGINT/SIGTERM (or its parent's exit, ``--parent-pid``); 2 bad input
+(the message names the file/option, the key and the problem).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.resources
 import math
+import os
 import re
 import signal
 import socket
 import sys
+import threading
 from pathlib import Path
 from typing import Sequence
 
@@ -33,6 +37,48 @@ EXIT_BAD_INPUT = 2
 #: MAVLink 2 signing link ids of the two links.
 API_LINK_ID = 0
 GCS_LINK_ID = 1
+#: Wall seconds between two checks that the ``--parent-pid`` process still runs.
+PARENT_POLL_S = 0.5
+
+
+def packaged_world_names() -> list[str]:
+    """The worlds shipped in the package (``sitl_vehicle/worlds/*.yaml``), without importing the
+    physics (``--help`` stays fast)."""
+    try:
+        files = importlib.resources.files("sitl_vehicle") / "worlds"
+        return sorted(f.name[:-5] for f in files.iterdir() if f.name.endswith(".yaml"))
+    except OSError:
+        return []
+
+
+def parent_gone(pid: int, was_child: bool) -> bool:
+    """True once process ``pid`` has exited: it no longer exists, or (``was_child``: we started
+    as its child) we have been handed to another parent, as POSIX does when a parent dies."""
+    if was_child and os.getppid() != pid:
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # exists, owned by someone else
+        return False
+    return False
+
+
+def watch_parent(pid: int, stop, poll_s: float = PARENT_POLL_S) -> threading.Thread:
+    """Call ``stop(message)`` from a daemon thread once process ``pid`` has exited (checked
+    every ``poll_s`` wall seconds). ``gcs fly --sitl`` passes its own pid, so a ground station
+    killed with SIGKILL leaves no vehicle running."""
+    was_child = os.getppid() == pid
+
+    def run() -> None:
+        while not parent_gone(pid, was_child):
+            threading.Event().wait(poll_s)
+        stop(f"parent process {pid} exited")
+
+    thread = threading.Thread(target=run, name="parent-watch", daemon=True)
+    thread.start()
+    return thread
 
 
 def _floats(option: str, text: str, counts: tuple[int, ...]) -> tuple[float, ...]:
@@ -84,16 +130,18 @@ def read_signing_key(path: str) -> bytes:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description="windback SITL vehicle: a simulated PX4-like quadrotor "
                                 "in wind, speaking MAVLink 2 over UDP.")
-    p.add_argument("--world", default="still", help="wind world: a packaged name (still, jet, complex, "
-                   "unsteady_jet, ...) or a YAML path (default: still)")
+    p.add_argument("--world", default="still", help="wind world: a packaged name (" +
+                   ", ".join(packaged_world_names()) + ") or a YAML path (default: still)")
     p.add_argument("--lockstep", action="store_true", help="advance 20 ms per SET_ATTITUDE_TARGET on the "
                    "API link, paused otherwise (default: real time)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and turbulence (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sensor noise and turbulence (default 0; "
+                   "gcs fly --sitl passes the mission's sitl.seed, 1 in the shipped missions)")
     p.add_argument("--api-url", default=DEFAULT_API_URL, help=f"offboard API link (default {DEFAULT_API_URL})")
     p.add_argument("--gcs-url", default=DEFAULT_GCS_URL, help=f"ground-station link (default {DEFAULT_GCS_URL}); "
                    "'none' disables it")
     p.add_argument("--signing-key-file", help="MAVLink 2 signing key: 32 raw bytes or 64 hex characters")
-    p.add_argument("--spawn", default="0,0,0", help="start position N,E[,D] in metres NED (default 0,0,0)")
+    p.add_argument("--spawn", default="0,0,0", help="start position N,E[,D] in metres NED (default 0,0,0; "
+                   "gcs fly --sitl spawns on the ground below the mission's A)")
     p.add_argument("--spawn-yaw-deg", type=float, default=0.0, help="start heading, degrees (default 0)")
     p.add_argument("--params", help="vehicle parameter YAML (default: the packaged vehicle_params.yaml)")
     p.add_argument("--vibration", action=argparse.BooleanOptionalAction, default=None,
@@ -101,6 +149,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "default: the parameter file's imu_vibration_enabled (off in the packaged file)")
     p.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT of the local NED origin "
                    f"(default {DEFAULT_HOME}, as PX4 SITL)")
+    p.add_argument("--parent-pid", type=int, metavar="PID", help="stop, as on SIGTERM, once process PID has "
+                   "exited (gcs fly --sitl passes its own, so the vehicle never outlives it)")
     radio = p.add_argument_group("radio link", "applied to every datagram, both ways, on both links; in "
                                  "lockstep the delay runs on the vehicle's clock (docs/wire.md \"Radio link\")")
     radio.add_argument("--link-loss", type=float, default=0.0, metavar="P",
@@ -156,6 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.seed < 0:
             raise CliValueError("--seed", str(args.seed), "must be >= 0")
+        if args.parent_pid is not None and args.parent_pid <= 0:
+            raise CliValueError("--parent-pid", str(args.parent_pid), "must be a process id > 0")
         spawn = parse_spawn(args.spawn)
         home = parse_home(args.home)
         if not math.isfinite(args.spawn_yaw_deg):
@@ -191,6 +243,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         server.stop()
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
+    if args.parent_pid is not None:
+        def _parent_exited(message: str) -> None:
+            print(f"sitl: {message}: stopping", flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)  # the handler above, woken through the wakeup fd
+        watch_parent(args.parent_pid, _parent_exited)
 
     links = " ".join(f"{ep.role} {ep.link.url} (from {ep.link.local_address[0]}:{ep.link.local_address[1]})"
                      for ep in server.endpoints)

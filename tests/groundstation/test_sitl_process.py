@@ -50,9 +50,10 @@ def test_lockstep_and_signing_key_are_passed_on():
     assert cfg.args()[-3:] == ["--lockstep", "--signing-key-file", "/keys/k.hex"]
 
 
-def test_the_command_is_the_program_then_the_arguments():
-    assert SitlProcess(CONFIG, ["my-sitl", "--fast"]).command == ["my-sitl", "--fast"] + CONFIG.args()
-    assert SitlProcess(CONFIG).command == sitl_command() + CONFIG.args()
+def test_the_command_is_the_program_then_the_arguments_then_our_pid():
+    watch = ["--parent-pid", str(os.getpid())]  # the child stops when we are gone
+    assert SitlProcess(CONFIG, ["my-sitl", "--fast"]).command == ["my-sitl", "--fast"] + CONFIG.args() + watch
+    assert SitlProcess(CONFIG).command == sitl_command() + CONFIG.args() + watch
 
 
 def test_sitl_is_found_beside_python_then_on_path_then_run_as_a_module(tmp_path, monkeypatch):
@@ -84,7 +85,7 @@ def test_the_child_gets_the_arguments_and_its_output_goes_to_the_log(tmp_path):
     log = tmp_path / "sitl.log"
     with SitlProcess(CONFIG, child("import sys; print(' '.join(sys.argv[1:]), flush=True)"), log) as sitl:
         assert wait_for(lambda: not sitl.alive())
-    assert log.read_text().split() == CONFIG.args()
+    assert log.read_text().split() == CONFIG.args() + ["--parent-pid", str(os.getpid())]
 
 
 def test_leaving_the_with_block_stops_a_running_child():

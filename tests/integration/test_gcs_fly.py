@@ -190,29 +190,57 @@ def test_signed_flight(tmp_path):
     assert "--signing-key-file" in r["sitl"]["command"]  # the SITL got the key too, so it checked ours
 
 
-def test_ctrl_c_mid_flight_lands_writes_the_run_and_stops_the_sitl(tmp_path):
-    out = tmp_path / "run"
+def start_flight(out: Path, env: dict | None = None) -> subprocess.Popen:
+    """``gcs fly`` of the jet round trip, in the background, until the outbound is being flown."""
     exe = BIN / "gcs"
     proc = subprocess.Popen([str(exe), "fly", str(MISSIONS / "jet_roundtrip.yaml"), "--sitl", "--lockstep",
                              "--no-dashboard", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.monotonic() + 60.0
+    while time.monotonic() < deadline and proc.poll() is None:
+        csv_path = out / "flight.csv"
+        if csv_path.exists() and ",outbound," in csv_path.read_text():
+            break
+        time.sleep(0.05)
+    return proc
+
+
+@pytest.mark.parametrize("sig, reason", [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "interrupted by SIGTERM"),
+                                         (signal.SIGHUP, "interrupted by SIGHUP")])
+def test_a_stop_signal_mid_flight_lands_writes_the_run_and_stops_the_sitl(tmp_path, sig, reason):
+    out = tmp_path / "run"
+    proc = start_flight(out)
     try:
-        deadline = time.monotonic() + 60.0
-        while time.monotonic() < deadline and proc.poll() is None:  # until the outbound is being flown
-            csv_path = out / "flight.csv"
-            if csv_path.exists() and ",outbound," in csv_path.read_text():
-                break
-            time.sleep(0.05)
         assert proc.poll() is None, "the flight ended before it could be interrupted"
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
     assert proc.returncode == 4, err[-2000:]
     r = report(out)
-    assert r["aborted"] is True and "Ctrl-C" in r["abort_reason"]
+    assert r["aborted"] is True and reason in r["abort_reason"]
     assert rows(out)[-1]["phase"] == "land"
     assert r["sitl"]["exit_code"] is not None  # reaped
     with pytest.raises(ProcessLookupError):
         os.kill(r["sitl"]["pid"], 0)
+
+
+def test_a_killed_gcs_leaves_no_sitl_running(tmp_path):
+    """SIGKILL cannot be handled: the SITL child notices that its parent is gone and stops."""
+    logs = tmp_path / "tmp"
+    logs.mkdir()
+    proc = start_flight(tmp_path / "run", env=dict(os.environ, TMPDIR=str(logs)))  # the child's log goes there
+    try:
+        assert proc.poll() is None, "the flight ended before it could be killed"
+        (log,) = logs.glob("windback-sitl-*.log")
+        proc.send_signal(signal.SIGKILL)
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30.0
+        while "sitl stopped" not in log.read_text() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = log.read_text()
+    assert f"parent process {proc.pid} exited: stopping" in text and "sitl stopped" in text, text
