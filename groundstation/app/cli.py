@@ -176,7 +176,7 @@ def _fly(args: argparse.Namespace) -> int:
 
     from groundstation.app.flight import FlyOptions, fly
     from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError
+    from groundstation.link.connection import LinkError, SigningKeyError, load_signing_key
     from groundstation.app.preflight import NotReadyError
     from groundstation.link.session import NoLinkError
 
@@ -208,6 +208,11 @@ def _fly(args: argparse.Namespace) -> int:
     for opt, value in (("--heartbeat-timeout", args.heartbeat_timeout), ("--ready-timeout", args.ready_timeout)):
         if value is not None and not value > 0:
             return _error(cmd, f"{opt}: must be > 0, got {value}", EXIT_BAD_INPUT)
+    if args.signing_key_file is not None:  # the mission's own key file is checked with the mission
+        try:
+            load_signing_key(args.signing_key_file)
+        except SigningKeyError as exc:
+            return _error(cmd, f"--signing-key-file: {exc}", EXIT_BAD_INPUT)
     console = Console()
     options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, dashboard=not args.no_dashboard,
                          sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
@@ -215,7 +220,7 @@ def _fly(args: argparse.Namespace) -> int:
                          console=console)
     try:
         result = fly(mission, options)
-    except MissionError as exc:
+    except (MissionError, SigningKeyError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, NotReadyError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)
@@ -244,7 +249,7 @@ def _experiment(args: argparse.Namespace) -> int:
 
     from groundstation.app import experiment, experiment_plots
     from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError
+    from groundstation.link.connection import LinkError, SigningKeyError
     from groundstation.link.session import NoLinkError
 
     cmd = "gcs experiment"
@@ -269,7 +274,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_INTERNAL)
     except experiment.ExperimentError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except MissionError as exc:
+    except (MissionError, SigningKeyError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, LinkError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)

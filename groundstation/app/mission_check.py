@@ -18,7 +18,7 @@ from groundstation.app.mission import (LOOKUPS, MAX_LAG_S, MAX_LINK_TIMEOUT_S, M
                                        RETURN_MODES, ROTOR_DRAG_MAX_1_S, ControllerSpec, EstimatorSpec, MapSpec,
                                        Mission, MissionError, OutboundSpec, ReturnSpec, RouteSpec, SafetySpec,
                                        SitlSpec, VehicleSpec)
-from groundstation.link.connection import ConnectionUrlError, parse_connection_url
+from groundstation.link.connection import ConnectionUrlError, SigningKeyError, load_signing_key, parse_connection_url
 from groundstation.link.profiles import PROFILES
 from groundstation.method import control
 from windback_schema import (Checker, Choice, Integer, Nullable, Number, Record, Text, Triple, kind,
@@ -139,7 +139,7 @@ def _safety(c: Checker, value: Any, key: str) -> SafetySpec:
 
 
 def _signing_key_file(c: Checker, value: Any, key: str) -> str | None:
-    """An existing key file; a relative path is relative to the mission file."""
+    """An existing file that holds a signing key; a relative path is relative to the mission file."""
     if value is None:
         return None
     p = Path(Text()(c, value, key))
@@ -147,6 +147,10 @@ def _signing_key_file(c: Checker, value: Any, key: str) -> str | None:
         p = Path(c.path).parent / p
     if not p.is_file():
         raise c.fail(key, f"no such file: {p}")
+    try:
+        load_signing_key(p)
+    except SigningKeyError as exc:
+        raise c.fail(key, str(exc)) from None
     return str(p)
 
 

@@ -61,6 +61,16 @@ class LinkError(Exception):
     """The transport could not be opened or used; the message names the URL and the cause."""
 
 
+class SigningKeyError(ValueError):
+    """A signing key file that cannot be read or holds no key: bad input (exit 2), not a link
+    problem. ``path`` is the file, ``problem`` what is wrong with it."""
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        super().__init__(f"{path}: {problem}")
+        self.path = str(path)
+        self.problem = problem
+
+
 class ConnectionUrlError(ValueError):
     """A connection URL is malformed. ``problem`` says what is wrong, without the URL."""
 
@@ -134,20 +144,20 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     """Read a MAVLink 2 signing key (32 bytes) from a file, in the form ``sitl --signing-key-file`` reads:
     64 hexadecimal characters (surrounding white space ignored) or exactly 32 raw bytes.
 
-    Raises LinkError naming the file when it cannot be read or holds neither form.
+    Raises SigningKeyError naming the file when it cannot be read or holds neither form.
     """
     try:
         with open(path, "rb") as fh:
             data = fh.read()
     except OSError as exc:
-        raise LinkError(f"{path}: cannot read signing key ({exc.strerror or exc})") from None
+        raise SigningKeyError(path, f"cannot read the signing key ({exc.strerror or exc})") from None
     text = data.strip()
     if re.fullmatch(rb"[0-9A-Fa-f]{64}", text):
         return bytes.fromhex(text.decode("ascii"))
     if len(data) == 32:
         return data
-    raise LinkError(f"{path}: a signing key file holds 64 hexadecimal characters or 32 raw bytes "
-                    f"(got {len(data)} bytes)")
+    raise SigningKeyError(path, f"not a signing key: it holds {len(data)} bytes, neither 64 hexadecimal "
+                                "characters nor 32 raw bytes")
 
 
 class Transport(Protocol):

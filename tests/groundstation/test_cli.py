@@ -33,3 +33,30 @@ def test_cli_bad_mission_exit_2(tmp_path, capsys):
     bad.write_text("name: x\nroute: {a_ned_m: [0, 0, -1], b_ned_m: [0, 1, -1]}\nreturn: {speed_m_s: -1}\n")
     assert cli.main(["experiment", str(bad), "--sitl"]) == 2
     assert f"{bad}: return.speed_m_s: must be > 0" in capsys.readouterr().err
+
+
+SHORT_MISSION = REPO / "missions" / "short_jet.yaml"
+
+
+@pytest.mark.parametrize("content, problem", [
+    (None, "cannot read the signing key (No such file or directory)"),
+    (b"abcd", "not a signing key: it holds 4 bytes, neither 64 hexadecimal characters nor 32 raw bytes"),
+])
+def test_a_bad_signing_key_file_is_bad_input_naming_the_option_and_the_file(tmp_path, capsys, content, problem):
+    key = tmp_path / "key.hex"
+    if content is not None:
+        key.write_bytes(content)
+    out = tmp_path / "run"
+    assert cli.main(["fly", str(SHORT_MISSION), "--sitl", "--signing-key-file", str(key), "--out", str(out)]) == 2
+    assert f"gcs fly: --signing-key-file: {key}: {problem}" in capsys.readouterr().err
+    assert not out.exists()  # refused before anything was started or written
+
+
+def test_a_bad_signing_key_in_the_mission_is_bad_input_naming_the_mission_and_the_key(tmp_path, capsys):
+    key = tmp_path / "key.hex"
+    key.write_text("0123")
+    mission = tmp_path / "signed.yaml"
+    mission.write_text(SHORT_MISSION.read_text() + "\nsigning_key_file: key.hex\n")
+    for command in (["fly", str(mission), "--sitl"], ["experiment", str(mission), "--sitl"]):
+        assert cli.main(command + ["--out", str(tmp_path / "run")]) == 2
+        assert f"{mission}: signing_key_file: {key}: not a signing key: it holds 4 bytes" in capsys.readouterr().err

@@ -7,8 +7,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import all as mavlink2
 
-from groundstation.link.connection import (Connection, ConnectionUrlError, LinkError, load_signing_key, loopback_pair,
-                                           parse_connection_url)
+from groundstation.link.connection import (Connection, ConnectionUrlError, LinkError, SigningKeyError,
+                                           load_signing_key, loopback_pair, parse_connection_url)
 
 from link_fakes import KEY, deliver, pair, peek_frames, take_frames
 
@@ -151,10 +151,11 @@ def test_signing_key_file_forms(tmp_path):
     bad.write_text("secret")
     assert load_signing_key(hexfile) == KEY
     assert load_signing_key(raw) == KEY
-    with pytest.raises(LinkError, match="64 hexadecimal"):
+    with pytest.raises(SigningKeyError, match="holds 6 bytes, neither 64 hexadecimal characters nor 32 raw"):
         load_signing_key(bad)
-    with pytest.raises(LinkError, match="cannot read"):
+    with pytest.raises(SigningKeyError, match="cannot read the signing key"):
         load_signing_key(tmp_path / "missing")
+    assert not issubclass(SigningKeyError, LinkError)  # bad input (exit 2), not a link that failed (3)
 
 
 FAST_SAMPLES = {
