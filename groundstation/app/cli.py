@@ -234,7 +234,7 @@ def _fly(args: argparse.Namespace) -> int:
         return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
     try:
         from groundstation.app import report
-        report.print_summary(result.run_dir, console)
+        report.print_summary(result.run_dir, console, show_warnings=False)  # the display showed each once
     except Exception as exc:
         console.print(f"(summary unavailable: {exc})", markup=False, highlight=False)
     if result.aborted:

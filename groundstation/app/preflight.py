@@ -4,7 +4,8 @@ fill in what the mission leaves to the vehicle (motor time constant, rotor drag)
 ``prepare(...) -> Preflight`` runs once per flight, after the connection is open and before the
 state machine (``flight.FlightRunner``) streams its first setpoint. It raises ``NoLinkError``
 when no HEARTBEAT comes in time and :class:`SetupRefused` when the vehicle refuses a command or
-a parameter; everything it only warns about is in ``Preflight.warnings``.
+a parameter, or answers no command while it signs its own messages (it requires signing that we
+do not do); everything it only warns about is in ``Preflight.warnings``.
 """
 
 from __future__ import annotations
@@ -115,12 +116,15 @@ def _connect(session: Session, telemetry: Telemetry, mission: Mission, profile: 
     if hb.armed:
         raise CommandError(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, None,
                            "the vehicle is already armed: windback only starts from a disarmed vehicle")
-    for pending in telemetry.request_streams():
+    requests = telemetry.request_streams()
+    for pending in requests:
         while not pending.done:
             session.poll(STREAM_ACK_POLL_S)
-        if not pending.accepted:
-            warnings.append(f"stream request for message {int(pending.params[0])} answered "
-                            f"{result_name(pending.result)}")
+    if requests and all(p.result is None for p in requests):
+        signing = requires_signing(session, len(requests))
+        if signing:
+            raise SetupRefused(signing)
+    warnings += stream_warnings(requests)
     for change in prepare_params(session, profile):
         say(f"parameter {change}")
     names = AIRFRAME_PARAMS + tuple(p for p in (profile.rotor_drag_param, profile.spool_time_param) if p)
@@ -134,6 +138,37 @@ def _connect(session: Session, telemetry: Telemetry, mission: Mission, profile: 
     if w:
         warnings.append(w)
     return warnings, airframe
+
+
+def message_name(msg_id: int) -> str:
+    """The MAVLink name of a message id (``HIGHRES_IMU``), or ``message N`` for an unknown one."""
+    cls = mavlink2.mavlink_map.get(int(msg_id))
+    return cls.msgname if cls is not None else f"message {int(msg_id)}"
+
+
+def stream_warnings(requests) -> list[str]:
+    """One warning per answer other than MAV_RESULT_ACCEPTED, naming every stream it came for:
+    ``stream requests for HIGHRES_IMU, ATTITUDE_QUATERNION answered no COMMAND_ACK``."""
+    by_result: dict[str, list[str]] = {}
+    for p in requests:
+        if not p.accepted:
+            by_result.setdefault(result_name(p.result), []).append(message_name(p.params[0]))
+    return [f"stream request{'s' if len(names) > 1 else ''} for {', '.join(names)} answered {result}"
+            for result, names in by_result.items()]
+
+
+def requires_signing(session: Session, unanswered: int) -> str | None:
+    """Why the vehicle seems to want MAVLink 2 signing, or None: it answered none of our
+    ``unanswered`` commands although its heartbeats arrive, we sign nothing, and its own
+    messages are signed (PX4, ArduPilot and windback's SITL sign what they send once a key is
+    set, and then ignore unsigned commands)."""
+    conn = session.connection
+    if conn.signing or conn.stats.signed_received == 0:
+        return None
+    return (f"the vehicle appears to require MAVLink 2 signing: its messages are signed and its heartbeats "
+            f"arrive, but none of our {unanswered} stream requests was answered (no COMMAND_ACK) and we sign "
+            "nothing; give the ground station the vehicle's key (--signing-key-file, or signing_key_file in the "
+            "mission)")
 
 
 def rotor_drag(mission: Mission, profile: AutopilotProfile, airframe: dict[str, float]):

@@ -50,16 +50,24 @@ def run_files(run_dir: str | os.PathLike) -> list[Path]:
     return sorted(p for p in run_dir.rglob("*") if p.is_file() and not p.name.startswith("."))
 
 
-def print_summary(run_dir: str | os.PathLike, console: Console | None = None) -> None:
-    """Print the leg table (RMSE, maximum error, speed, duration, samples), the phase durations,
-    the abort reason if any and the path of every file in ``run_dir``.
+def never_flown(run_dir: Path, report: dict) -> bool:
+    """A run that ended before its first control tick (no heartbeat, a SITL that would not
+    start, a refused set-up): report.json says why, and there is no flight.csv to read."""
+    return not (run_dir / plots.FLIGHT_FILE).exists() and not report.get("legs")
 
-    Raises RunFileError if report.json or flight.csv is missing or corrupt.
+
+def print_summary(run_dir: str | os.PathLike, console: Console | None = None, show_warnings: bool = True) -> None:
+    """Print the leg table (RMSE, maximum error, speed, duration, samples), the phase durations,
+    the warnings (unless ``show_warnings`` is False: ``gcs fly`` showed them while flying), the
+    abort reason if any and the path of every file in ``run_dir``.
+
+    Raises RunFileError if report.json is missing or corrupt, or flight.csv is (a run that never
+    flew, :func:`never_flown`, has none).
     """
     console = console if console is not None else Console()
     run_dir = Path(run_dir)
     report = read_report(run_dir / REPORT_FILE)
-    flight = read_flight_csv(run_dir / plots.FLIGHT_FILE)
+    flight = None if never_flown(run_dir, report) else read_flight_csv(run_dir / plots.FLIGHT_FILE)
     legs = report.get("legs") or {}
     if not isinstance(legs, dict):
         raise RunFileError(f"{run_dir / REPORT_FILE}: 'legs' is not an object")
@@ -82,7 +90,7 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None) ->
         table.add_row("(no leg flown)", "", "", "", "", "")
     console.print(table)
 
-    segments = plots.phase_segments(flight) if len(flight) else []
+    segments = plots.phase_segments(flight) if flight is not None and len(flight) else []
     durations: dict[str, float] = {}
     for phase, start_s, end_s in segments:
         durations[phase] = durations.get(phase, 0.0) + (end_s - start_s)
@@ -91,6 +99,8 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None) ->
         parts = ", ".join(f"{p} {d:.2f} s" for p, d in durations.items())
         console.print(f"phases: {parts}; flight {total_s:.2f} s ({len(flight)} ticks)", highlight=False,
                       soft_wrap=True)
+    elif flight is None:
+        console.print("phases: none, the flight never started (no flight.csv)", style="yellow")
     else:
         console.print("phases: flight.csv has no rows", style="yellow")
     vt, wt = report.get("vehicle_time_s"), report.get("wall_time_s")
@@ -99,7 +109,7 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None) ->
         console.print(f"time: {vt:.2f} s of vehicle time in {wt:.2f} s of wall time ({vt / wt:.1f}x real time)"
                       f"{where}", highlight=False, markup=False, soft_wrap=True)
     warnings = report.get("warnings")
-    if isinstance(warnings, list):
+    if isinstance(warnings, list) and show_warnings:
         for w in warnings:
             console.print(f"warning: {w}", style="yellow", highlight=False, markup=False, soft_wrap=True)
     if report.get("aborted"):
@@ -129,8 +139,12 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
         return _error("gcs report", RunFileError(f"{run_dir}: no such run directory"))
     notes: list[str] = []
     try:
-        read_report(run_dir / REPORT_FILE)  # a broken report fails before a second of drawing
-        written = plots.write_plots(run_dir, notes)
+        report = read_report(run_dir / REPORT_FILE)  # a broken report fails before a second of drawing
+        if never_flown(run_dir, report):
+            written = []
+            notes.append(f"{run_dir / plots.FLIGHT_FILE}: none, the flight never started: no plots drawn")
+        else:
+            written = plots.write_plots(run_dir, notes)
         print_summary(run_dir, console)
     except RunFileError as exc:
         return _error("gcs report", exc)

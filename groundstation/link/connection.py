@@ -47,6 +47,8 @@ SIGNING_EPOCH_UNIX_S = 1420070400
 """MAVLink 2 signing time stamps count 10 us units from 2015-01-01T00:00:00Z."""
 
 _TLOG_STAMP = struct.Struct(">Q")
+MAVLINK_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
+"""Bit of a MAVLink 2 frame's incompat_flags that says it carries a signature."""
 
 URL_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 
@@ -274,6 +276,7 @@ class LinkStats:
     bytes_received: int = 0
     bad_data: int = 0  # frames that failed CRC, length or signature checks
     unsigned_received: int = 0  # accepted although unsigned (signing on, see Connection)
+    signed_received: int = 0  # frames that carry a signature (checked only when we have a key)
 
     @property
     def loss_fraction(self) -> float:
@@ -496,6 +499,8 @@ class Connection:
                         self._accept(m, out)
                 continue
             self._count_seq(sysid, compid, seq)
+            if magic == 0xFD and frame[2] & MAVLINK_IFLAG_SIGNED:
+                self.stats.signed_received += 1
             self.skipped_by_id[msg_id] = self.skipped_by_id.get(msg_id, 0) + 1
             if self._tlog is not None:
                 self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
@@ -517,6 +522,8 @@ class Connection:
             return
         header = m._header
         self._count_seq(header.srcSystem, header.srcComponent, header.seq)
+        if header.incompat_flags & MAVLINK_IFLAG_SIGNED:
+            self.stats.signed_received += 1
         if self._tlog is not None:
             self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
         out.append(m)

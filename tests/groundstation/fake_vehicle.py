@@ -37,7 +37,7 @@ class FakeVehicle:
     def __init__(self, mass_kg=DEFAULT_MASS_KG, max_thrust_n=DEFAULT_MAX_THRUST_N, spawn_ned_m=(0.0, 0.0, 0.0),
                  band_force_ned_n=(0.0, 0.0, 0.0), band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True,
                  refuse_offboard=False, autopilot: str = "px4", position_after_setpoints: int = 0,
-                 report_prearm: bool = False):
+                 report_prearm: bool = False, signing_key: bytes | None = None):
         self.mass_kg = mass_kg
         self.max_thrust_n = max_thrust_n
         self.pos = list(spawn_ned_m)
@@ -68,6 +68,10 @@ class FakeVehicle:
         self.position_after_setpoints = position_after_setpoints
         self.report_prearm = report_prearm
         self.lose_disarm_acks = False
+        # with a key, like PX4 with signing set up: everything sent is signed, and unsigned
+        # commands, setpoints and parameter requests are ignored (counted here)
+        self.signing_key = signing_key
+        self.unsigned_ignored = 0
         self.commands: list[tuple[int, tuple]] = []
         self.conn: Connection | None = None
         self._heartbeat_due = True
@@ -84,6 +88,9 @@ class FakeVehicle:
     # -- MAVLink in ----------------------------------------------------------------------------
     def handle(self, m) -> None:
         t = m.get_type()
+        if self.signing_key is not None and not m.get_signed() and t != "HEARTBEAT":
+            self.unsigned_ignored += 1
+            return
         if t == "SET_ATTITUDE_TARGET":
             self.setpoints += 1
             if self.custom_mode == self.offboard_mode and self.armed:
@@ -224,7 +231,7 @@ class FakeVehicleTransport:
         self._to_gcs: collections.deque[bytes] = collections.deque()
         self._to_vehicle: collections.deque[bytes] = collections.deque()
         vehicle_side = _VehicleSide(self)
-        vehicle.conn = Connection(vehicle_side, source_system=1, source_component=1)
+        vehicle.conn = Connection(vehicle_side, source_system=1, source_component=1, signing_key=vehicle.signing_key)
         self.closed = False
         self._started = False
 

@@ -227,6 +227,13 @@ def test_no_heartbeat_exits_3(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 3
     assert f"no heartbeat from a vehicle on udpin:127.0.0.1:{port} within 0.3 s" in err
+    # the run directory says why there is no flight, and gcs report reads it
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    assert report["aborted"] is True and report["legs"] == {}
+    assert report["abort_reason"].startswith(f"did not start: no heartbeat from a vehicle on udpin:127.0.0.1:{port}")
+    assert cli.main(["report", str(tmp_path / "run")]) == 0
+    out = capsys.readouterr().out
+    assert "the flight never started" in out and "ABORTED: did not start: no heartbeat" in out
 
 
 def test_airframe_parameters_fill_in_and_check_the_mission(tmp_path):
@@ -357,3 +364,14 @@ def test_a_timeout_that_is_not_positive_is_bad_input(tmp_path, capsys, option):
     path.write_text(json.dumps(MISSION))
     code = cli.main(["fly", str(path), option, "0", "--no-dashboard", "--out", str(tmp_path / "run")])
     assert code == 2 and f"{option}: must be > 0, got 0.0" in capsys.readouterr().err
+
+
+def test_a_vehicle_that_requires_signing_is_said_to_when_we_do_not_sign(tmp_path):
+    signed = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), signing_key=bytes(range(32)))
+    result, vehicle = run(tmp_path, mission(), signed)
+    assert result.aborted and result.exit_code == 4
+    assert "the vehicle appears to require MAVLink 2 signing" in result.abort_reason
+    assert "--signing-key-file" in result.abort_reason
+    assert vehicle.unsigned_ignored > 0 and not vehicle.armed
+    assert json.loads((result.run_dir / "report.json").read_text())["abort_reason"] == result.abort_reason
+

@@ -94,3 +94,32 @@ def test_the_check_callback_stops_the_wait_for_a_heartbeat():
     session, telemetry = session_for(Silent())
     with pytest.raises(NoLinkError):
         preflight.prepare(session, telemetry, mission(), get_profile("px4"), "fake", 0.2, lambda text: None)
+
+
+class _Pending:
+    def __init__(self, msg_id, result):
+        self.params = (float(msg_id),)
+        self.result = result
+        self.done = True
+        self.accepted = result == 0  # MAV_RESULT_ACCEPTED
+
+
+def test_unanswered_stream_requests_are_one_warning_naming_the_messages():
+    requests = [_Pending(32, None), _Pending(105, None), _Pending(31, 0), _Pending(83, 4), _Pending(9999, None)]
+    assert preflight.stream_warnings(requests) == [
+        "stream requests for LOCAL_POSITION_NED, HIGHRES_IMU, message 9999 answered no COMMAND_ACK",
+        "stream request for ATTITUDE_TARGET answered MAV_RESULT_FAILED"]
+
+
+def test_signing_is_named_only_when_the_vehicle_signs_and_we_do_not():
+    vehicle = FakeVehicle(signing_key=bytes(range(32)))
+    session = Session(Connection(FakeVehicleTransport(vehicle)))
+    session.wait_heartbeat(5.0)
+    assert session.connection.stats.signed_received > 0
+    assert "appears to require MAVLink 2 signing" in preflight.requires_signing(session, 5)
+    assert "none of our 5 stream requests" in preflight.requires_signing(session, 5)
+    session.connection.setup_signing(bytes(range(32)))  # we sign: a deaf vehicle is something else
+    assert preflight.requires_signing(session, 5) is None
+    unsigned = Session(Connection(FakeVehicleTransport(FakeVehicle())))
+    unsigned.wait_heartbeat(5.0)
+    assert unsigned.connection.stats.signed_received == 0 and preflight.requires_signing(unsigned, 5) is None
