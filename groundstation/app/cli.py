@@ -54,7 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty...); "
                                                       "not with --sitl")
     fly.add_argument("--return-mode", choices=RETURN_MODES, help="overrides the mission's return.mode")
-    fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/)")
+    fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/); "
+                                                  "refused if it is not empty, unless --overwrite")
+    fly.add_argument("--overwrite", action="store_true", help="with --out: replace the run in DIR (its files are "
+                                                              "removed first; anything else in DIR refuses)")
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
     fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
@@ -97,7 +100,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"seed of the first repeat (default {DEFAULT_FIRST_SEED}; repeat i flies S + i - 1)")
     exp.add_argument("--world", metavar="NAME|PATH", help="overrides the mission's sitl.world")
     _link_arguments(exp)
-    exp.add_argument("--out", metavar="DIR", help="experiment directory (default runs/<UTC time>-<mission>-experiment/)")
+    exp.add_argument("--out", metavar="DIR", help="experiment directory (default runs/<UTC time>-<mission>-experiment/); "
+                                                  "refused if it is not empty, unless --overwrite")
+    exp.add_argument("--overwrite", action="store_true", help="with --out: replace the experiment in DIR (emptied "
+                                                              "first; a DIR without experiment.json refuses)")
     exp.add_argument("--no-slow-comparison", action="store_true",
                      help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
@@ -175,6 +181,7 @@ def _fly(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from groundstation.app.flight import FlyOptions, fly
+    from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
     from groundstation.link.connection import LinkError, SigningKeyError, load_signing_key
     from groundstation.app.preflight import NotReadyError
@@ -213,14 +220,16 @@ def _fly(args: argparse.Namespace) -> int:
             load_signing_key(args.signing_key_file)
         except SigningKeyError as exc:
             return _error(cmd, f"--signing-key-file: {exc}", EXIT_BAD_INPUT)
+    if args.overwrite and not args.out:
+        return _error(cmd, "--overwrite: only with --out (a default run directory is always new)", EXIT_BAD_INPUT)
     console = Console()
-    options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, dashboard=not args.no_dashboard,
-                         sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
+    options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
+                         dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
                          console=console)
     try:
         result = fly(mission, options)
-    except (MissionError, SigningKeyError) as exc:
+    except (MissionError, SigningKeyError, RunDirError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, NotReadyError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)
@@ -248,6 +257,7 @@ def _experiment(args: argparse.Namespace) -> int:
     from rich.console import Console
 
     from groundstation.app import experiment, experiment_plots
+    from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
     from groundstation.link.connection import LinkError, SigningKeyError
     from groundstation.link.session import NoLinkError
@@ -260,10 +270,13 @@ def _experiment(args: argparse.Namespace) -> int:
         mission = _with_link(args, load_mission(args.mission))
     except MissionError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
+    if args.overwrite and not args.out:
+        return _error(cmd, "--overwrite: only with --out (a default experiment directory is always new)",
+                      EXIT_BAD_INPUT)
     console = Console()
     options = experiment.ExperimentOptions(
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
-        first_seed=args.first_seed, out_dir=args.out, world=args.world, slow_comparison=not args.no_slow_comparison,
+        first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
         flight_plots=args.flight_plots, draw_plots=None if args.no_plots else experiment_plots.write_plots,
         console=console)
     try:
@@ -274,7 +287,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_INTERNAL)
     except experiment.ExperimentError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except (MissionError, SigningKeyError) as exc:
+    except (MissionError, SigningKeyError, RunDirError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, LinkError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)

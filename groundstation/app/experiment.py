@@ -42,6 +42,7 @@ cores), each SITL on its own free ports (``flight.fly`` chooses them).
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,14 +82,28 @@ class _NullDisplay:
     def stop(self, final=None) -> None: ...
 
 
+EXPERIMENT_FILE = "experiment.json"
+
+
 def make_out_dir(mission: Mission, options: ExperimentOptions) -> Path:
-    """``--out DIR`` (created if needed) or a new ``runs/<UTC time>-<mission>-experiment/``."""
+    """``--out DIR`` (created if needed) or a new ``runs/<UTC time>-<mission>-experiment/``.
+
+    A DIR that is not empty is refused (RunDirError), so no flight of an earlier experiment is
+    mixed into this one's; with ``options.overwrite`` an earlier experiment's directory (it holds
+    experiment.json) is emptied first. Anything else is never removed."""
+    from groundstation.app.rundir import RunDirError, new_run_dir, refuse_used_dir
+
     if options.out_dir is not None:
         out = Path(options.out_dir)
+        if options.overwrite and out.is_dir() and any(out.iterdir()):
+            if not (out / EXPERIMENT_FILE).is_file():
+                raise RunDirError(f"{out}: --overwrite replaces an experiment, but it holds no {EXPERIMENT_FILE}: "
+                                  "nothing removed")
+            for p in out.iterdir():
+                shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        refuse_used_dir(out, "experiment")
         out.mkdir(parents=True, exist_ok=True)
         return out
-    from groundstation.app.rundir import new_run_dir
-
     return new_run_dir(options.runs_root, f"{mission.name}-experiment")
 
 
@@ -181,7 +196,7 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
     except ExperimentError as exc:  # e.g. a twin whose ticks do not line up: say so in the file too
         _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, str(exc))
         raise
-    write_json_atomic(out_dir / "experiment.json", data)
+    write_json_atomic(out_dir / EXPERIMENT_FILE, data)
     plots: list[Path] = []
     if options.draw_plots is not None:
         try:
@@ -202,7 +217,7 @@ def _write_partial(mission: Mission, options: ExperimentOptions, outcomes: Seque
                             for o in outcomes], "figures_error": str(exc)}
     data["incomplete"] = reason
     try:
-        write_json_atomic(out_dir / "experiment.json", data)
+        write_json_atomic(out_dir / EXPERIMENT_FILE, data)
     except OSError:
         pass
 

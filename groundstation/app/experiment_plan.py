@@ -70,6 +70,7 @@ class ExperimentOptions:
     repeats: int = DEFAULT_REPEATS
     first_seed: int = DEFAULT_FIRST_SEED
     out_dir: str | os.PathLike | None = None
+    overwrite: bool = False  # an out_dir that holds an experiment: replace it (else rundir.RunDirError)
     runs_root: str | os.PathLike = "runs"
     world: str | None = None  # override the mission's sitl.world
     slow_comparison: bool = True  # the paper's first comparison (pd and baseline on a slow return)

@@ -44,6 +44,7 @@ class FlyOptions:
     connect: str | None = None  # override the mission's connection URL
     return_mode: str | None = None  # override return.mode
     out_dir: str | os.PathLike | None = None  # default runs/<UTC time>-<mission>/
+    overwrite: bool = False  # an out_dir that holds a run: replace it (else rundir.RunDirError)
     runs_root: str | os.PathLike = "runs"
     dashboard: bool = True  # live dashboard when stdout is a TTY
     heartbeat_timeout_s: float | None = None  # default HEARTBEAT_TIMEOUT_S (SITL_HEARTBEAT_TIMEOUT_S with sitl)
@@ -123,8 +124,9 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
 def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     """Fly ``mission`` once and write its run directory (module docstring).
 
-    Raises NoLinkError (no heartbeat in time), LinkError (the connection cannot be opened),
-    SitlError (the SITL child failed).
+    Raises RunDirError (``out_dir`` holds something, before anything starts), NoLinkError (no
+    heartbeat in time), LinkError (the connection cannot be opened), SitlError (the SITL child
+    failed); the last three with report.json written, saying why.
     """
     from rich.console import Console
 
@@ -144,7 +146,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     key_file = options.signing_key_file or mission.signing_key_file
     signing_key = load_signing_key(key_file) if key_file else None
 
-    run_dir = rundir.make_run_dir(mission.name, options.out_dir, options.runs_root)
+    run_dir = rundir.make_run_dir(mission.name, options.out_dir, options.runs_root, options.overwrite)
     say(f"run directory: {run_dir}")
     sitl: SitlProcess | None = None
     connection: Connection | None = None
@@ -161,7 +163,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
 
     try:
         transport, url, sitl = _open_link(mission, options, key_file, say)
-        connection = Connection(transport, tlog_path=run_dir / "telemetry.tlog", signing_key=signing_key)
+        connection = Connection(transport, tlog_path=run_dir / rundir.TLOG_FILE, signing_key=signing_key)
         session = Session(connection)
         telemetry = Telemetry(session)
         session.decode_only_handled()

@@ -39,10 +39,66 @@ def utc_stamp(now: _dt.datetime | None = None) -> str:
     return now.strftime("%Y%m%dT%H%M%SZ")
 
 
-def make_run_dir(name: str, out_dir: str | os.PathLike | None, runs_root: str | os.PathLike = "runs") -> Path:
-    """``out_dir`` (created if needed) or a new ``runs_root/<UTC time>-<name>/``."""
+TLOG_FILE = "telemetry.tlog"
+PLOTS_DIR = "plots"
+MAP_PICTURE = "map.png"  # ``gcs map show map.npz`` draws it beside the map
+RUN_FILES = (FLIGHT_FILE, MAP_FILE, MAP_PICTURE, REPORT_FILE, TLOG_FILE)
+"""What a flight (and ``gcs report``, ``gcs map show``) writes at the top of a run directory,
+besides ``PLOTS_DIR``; ``--overwrite`` removes these and nothing else."""
+
+
+class RunDirError(Exception):
+    """An ``--out`` directory that is not used: the message names it and says why (exit 2)."""
+
+
+def _is_temporary(p: Path) -> bool:
+    """A temporary of an atomic write (``.NAME.<random>.tmp``) that a killed process left."""
+    return p.name.startswith(".") and p.name.endswith(".tmp") and p.is_file()
+
+
+def _is_run_file(p: Path) -> bool:
+    if p.is_dir() and p.name == PLOTS_DIR:
+        return all(q.is_file() and (q.suffix == ".png" or _is_temporary(q)) for q in p.iterdir())
+    return p.is_file() and (p.name in RUN_FILES or _is_temporary(p))
+
+
+def refuse_used_dir(path: Path, what: str = "run") -> None:
+    """Raise RunDirError if ``path`` exists and is not an empty directory (without --overwrite)."""
+    if path.exists() and not path.is_dir():
+        raise RunDirError(f"{path}: exists and is not a directory")
+    held = sorted(p.name for p in path.iterdir()) if path.is_dir() else []
+    if held:
+        shown = ", ".join(held[:4]) + (f" and {len(held) - 4} more" if len(held) > 4 else "")
+        raise RunDirError(f"{path}: not empty (holds {shown}): a used {what} directory is not overwritten; "
+                          f"choose another --out, or pass --overwrite to replace the {what} in it")
+
+
+def clear_run_dir(run_dir: Path) -> None:
+    """Remove a previous run's files from ``run_dir`` (``--overwrite``), so none of them is left
+    beside the new run's. Raises RunDirError, removing nothing, if it holds anything else."""
+    foreign = sorted(p.name for p in run_dir.iterdir() if not _is_run_file(p))
+    if foreign:
+        raise RunDirError(f"{run_dir}: --overwrite replaces a run, but {', '.join(foreign[:4])} "
+                          f"{'is' if len(foreign) == 1 else 'are'} not a run's: nothing removed")
+    for p in run_dir.iterdir():
+        if p.is_dir():
+            for q in p.iterdir():
+                q.unlink()
+            p.rmdir()
+        else:
+            p.unlink()
+
+
+def make_run_dir(name: str, out_dir: str | os.PathLike | None, runs_root: str | os.PathLike = "runs",
+                 overwrite: bool = False) -> Path:
+    """``out_dir`` (created if needed; RunDirError if it is not empty, unless ``overwrite``:
+    then the run in it is removed first, :func:`clear_run_dir`) or a new
+    ``runs_root/<UTC time>-<name>/``."""
     if out_dir is not None:
         run_dir = Path(out_dir)
+        if overwrite and run_dir.is_dir():
+            clear_run_dir(run_dir)
+        refuse_used_dir(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         return run_dir
     return new_run_dir(runs_root, name)

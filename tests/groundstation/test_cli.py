@@ -60,3 +60,19 @@ def test_a_bad_signing_key_in_the_mission_is_bad_input_naming_the_mission_and_th
     for command in (["fly", str(mission), "--sitl"], ["experiment", str(mission), "--sitl"]):
         assert cli.main(command + ["--out", str(tmp_path / "run")]) == 2
         assert f"{mission}: signing_key_file: {key}: not a signing key: it holds 4 bytes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["fly", "experiment"])
+def test_a_used_out_dir_is_refused_before_anything_starts(tmp_path, capsys, command):
+    out = tmp_path / "old"
+    out.mkdir()
+    (out / "report.json").write_text("{}")
+    assert cli.main([command, str(SHORT_MISSION), "--sitl", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"gcs {command}: {out}: not empty (holds report.json)" in err and "--overwrite" in err
+    assert [p.name for p in out.iterdir()] == ["report.json"]
+
+
+def test_overwrite_needs_out(capsys):
+    assert cli.main(["fly", str(SHORT_MISSION), "--sitl", "--overwrite"]) == 2
+    assert "--overwrite: only with --out" in capsys.readouterr().err

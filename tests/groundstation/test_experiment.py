@@ -286,3 +286,24 @@ def test_flights_of_a_world_file_live_under_its_stem(tmp_path):
     plans = experiment.plan_flights(mission, options, tmp_path)
     assert [p.run_dir.relative_to(tmp_path).parts[0] for p in plans] == ["gusty_hall", "still"]
     assert plans[0].world == "some/dir/gusty_hall.yaml"  # the SITL still gets the file's path
+
+
+def test_overwrite_replaces_an_earlier_experiment_and_nothing_else(tmp_path):
+    from groundstation.app.rundir import RunDirError
+
+    out = tmp_path / "exp"
+    (out / "jet" / "map" / "seed1").mkdir(parents=True)
+    (out / "jet" / "map" / "seed1" / "map.png").write_text("old")
+    (out / "experiment.json").write_text("{}")
+    options = dict(repeats=1, variants=("baseline",), out_dir=out, fly=FakeFly(), quiet=True, slow_comparison=False)
+    with pytest.raises(RunDirError, match="not empty"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(**options))
+    run_experiment(load_mission(JET_MISSION), ExperimentOptions(overwrite=True, **options))
+    assert not (out / "jet" / "map").exists()  # nothing of the old experiment is left beside the new
+    assert json.loads((out / "experiment.json").read_text())["variants"].keys() == {"baseline"}
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirError, match="holds no experiment.json: nothing removed"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(**dict(options, out_dir=other, overwrite=True)))
+    assert (other / "notes.txt").exists()

@@ -18,6 +18,45 @@ def test_out_dir_is_used_and_default_dirs_never_collide(tmp_path):
     assert a.name.endswith("-m") and b.name.endswith("-m-2")
 
 
+def _a_used_run(run_dir):
+    (run_dir / "plots").mkdir(parents=True)
+    for name in ("flight.csv", "map.npz", "map.png", "report.json", "telemetry.tlog", ".report.json.x1.tmp"):
+        (run_dir / name).write_text("old")
+    (run_dir / "plots" / "error.png").write_text("old")
+
+
+def test_a_used_out_dir_is_refused_and_left_as_it_was(tmp_path):
+    run_dir = tmp_path / "run"
+    _a_used_run(run_dir)
+    before = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
+    with pytest.raises(rundir.RunDirError, match=r"run: not empty \(holds \.report\.json\.x1\.tmp, flight\.csv, "
+                                                  r"map\.npz, map\.png and 3 more\).*--overwrite"):
+        rundir.make_run_dir("m", run_dir)
+    assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == before
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(rundir.RunDirError, match="exists and is not a directory"):
+        rundir.make_run_dir("m", tmp_path / "file")
+    (tmp_path / "empty").mkdir()
+    assert rundir.make_run_dir("m", tmp_path / "empty") == tmp_path / "empty"  # an empty one is fine
+
+
+def test_overwrite_removes_the_old_run_so_none_of_its_files_is_left(tmp_path):
+    run_dir = tmp_path / "run"
+    _a_used_run(run_dir)
+    assert rundir.make_run_dir("m", run_dir, overwrite=True) == run_dir
+    assert list(run_dir.iterdir()) == []
+
+
+def test_overwrite_never_removes_what_is_not_a_runs(tmp_path):
+    run_dir = tmp_path / "run"
+    _a_used_run(run_dir)
+    (run_dir / "notes.txt").write_text("mine")
+    (run_dir / "plots" / "mine.svg").write_text("mine")
+    with pytest.raises(rundir.RunDirError, match="notes.txt, plots are not a run's: nothing removed"):
+        rundir.make_run_dir("m", run_dir, overwrite=True)
+    assert (run_dir / "flight.csv").read_text() == "old" and (run_dir / "notes.txt").exists()
+
+
 def test_utc_stamp_is_sortable_text():
     import datetime as dt
 
