@@ -29,6 +29,7 @@ from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTE
 from groundstation.app.experiment import DEFAULT_FIRST_SEED, DEFAULT_REPEATS, DEFAULT_VARIANTS
 from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
 from groundstation.app.stop_signals import interrupt_exit_code, interrupt_reason, stop_signals_interrupt
+from groundstation.app.terminal import make_console
 
 
 def _error(command: str, message: str, code: int) -> int:
@@ -178,8 +179,6 @@ def _with_link(args: argparse.Namespace, mission):
 
 
 def _fly(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from groundstation.app.flight import FlyOptions, fly
     from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
@@ -222,7 +221,7 @@ def _fly(args: argparse.Namespace) -> int:
             return _error(cmd, f"--signing-key-file: {exc}", EXIT_BAD_INPUT)
     if args.overwrite and not args.out:
         return _error(cmd, "--overwrite: only with --out (a default run directory is always new)", EXIT_BAD_INPUT)
-    console = Console()
+    console = make_console()
     options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
                          dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
@@ -254,8 +253,6 @@ def _fly(args: argparse.Namespace) -> int:
 
 def _experiment(args: argparse.Namespace) -> int:
     """``gcs experiment``: returns the exit code (0 done, 2 bad input, 3 no link, 4 a flight aborted)."""
-    from rich.console import Console
-
     from groundstation.app import experiment, experiment_plots
     from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
@@ -273,7 +270,7 @@ def _experiment(args: argparse.Namespace) -> int:
     if args.overwrite and not args.out:
         return _error(cmd, "--overwrite: only with --out (a default experiment directory is always new)",
                       EXIT_BAD_INPUT)
-    console = Console()
+    console = make_console()
     options = experiment.ExperimentOptions(
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
         first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
@@ -302,12 +299,12 @@ def _experiment(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from groundstation.app import report
-    return report.report_command(args.run_dir)
+    return report.report_command(args.run_dir, make_console())
 
 
 def _map_show(args: argparse.Namespace) -> int:
     from groundstation.app import report
-    return report.map_show_command(args.path)
+    return report.map_show_command(args.path, make_console())
 
 
 if __name__ == "__main__":  # pragma: no cover

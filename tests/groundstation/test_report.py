@@ -1,6 +1,7 @@
 """The end-of-flight summary, `gcs report RUN_DIR` and `gcs map show MAP.npz` on a synthetic run."""
 
 import io
+import os
 import shutil
 import subprocess
 import sys
@@ -147,8 +148,9 @@ GCS_TIMEOUT_S = 300
 def _gcs(*args, cwd=ROOT):
     exe = Path(sys.executable).parent / "gcs"
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "groundstation.app.cli"]
+    env = {k: v for k, v in os.environ.items() if k != "COLUMNS"}  # piped, as in CI: no width given
     return subprocess.run(cmd + [str(a) for a in args], cwd=cwd, capture_output=True, text=True,
-                          timeout=GCS_TIMEOUT_S)
+                          timeout=GCS_TIMEOUT_S, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -167,6 +169,11 @@ def test_flight_prints_plain_progress_and_the_summary(flown_run):
     assert "Flight done at t" in proc.stdout
     table = runlog.read_report(out / "report.json")
     assert f"{table['legs']['return']['rmse_m']:.4f}" in proc.stdout  # the summary's table
+    # piped: no line broken at 80 columns, none ending in spaces
+    lines = proc.stdout.splitlines()
+    assert any(line.startswith("map: the record is moved") and line.endswith("(vehicle EKF2_MCOEF)")
+               for line in lines), proc.stdout
+    assert [line for line in lines if line != line.rstrip()] == []
 
 
 @pytest.mark.sitl
