@@ -78,10 +78,11 @@ def _label(text: str, width: int = _LABEL_W, style: Style | None = None) -> _Run
     return (f"{text:<{width}}", style)
 
 
-def _bar(fraction: float, width: int = BAR_WIDTH) -> _Line:
+def _bar(fraction: float, width: int = BAR_WIDTH, style: Style | None = None) -> _Line:
     fraction = min(max(fraction, 0.0), 1.0)
     full = int(fraction * width)
-    return [("━" * full, BAR_FULL if fraction >= 1.0 else BAR_DONE), ("━" * (width - full), BAR_TODO)]
+    done = style or (BAR_FULL if fraction >= 1.0 else BAR_DONE)
+    return [("━" * full, done), ("━" * (width - full), BAR_TODO)]
 
 
 def _title(status: FlightStatus, stale_s: float | None) -> _Line:
@@ -127,6 +128,28 @@ def _progress_line(label: str, t_s: float, start_s: float, end_s: float) -> _Lin
     line += _bar(done / span)
     line.append((f" {100.0 * done / span:3.0f}%  {_fmt_duration(span - done)} left of {_fmt_duration(span)}", None))
     return line
+
+
+def _abort_lines(status: FlightStatus) -> list[_Line]:
+    """After an abort: the mission bar stopped where the abort came, and the abort landing's
+    own bar, the height descended so far of the height at the abort."""
+    t_abort = status.abort_t_s
+    mission: _Line = [_label("mission", _SHORT_W)]
+    if status.mission_duration_s > 0:
+        done = min(max(t_abort / status.mission_duration_s, 0.0), 1.0)
+        mission += _bar(done, style=BOLD_RED)
+        mission.append((f" {100.0 * done:3.0f}%  aborted at t {t_abort:.1f} s", BOLD_RED))
+    else:
+        mission.append((f"aborted at t {t_abort:.1f} s", BOLD_RED))
+    landing: _Line = [_label("landing", _SHORT_W)]
+    h0, h = status.abort_height_m, status.height_m
+    if h0 is not None and h is not None and h0 > 0:
+        landing += _bar(1.0 - max(h, 0.0) / h0)
+        landing.append((f" {100.0 * (1.0 - min(max(h, 0.0) / h0, 1.0)):3.0f}%  height {max(h, 0.0):.2f} of "
+                        f"{h0:.2f} m", None))
+    else:
+        landing.append((f"{status.t_s - t_abort:.1f} s since the abort", None))
+    return [mission, landing]
 
 
 def _vec_line(label: str, vec: Sequence[float] | None, missing: str, unit: str, norm_style: Style | None = None,
@@ -291,15 +314,18 @@ class DashboardFrame:
     def lines(self, inner_w: int) -> list[_Line]:
         status = self.status
         lines: list[_Line] = [_phase_line(status.phase)]
-        if status.mission_duration_s > 0:
-            lines.append(_progress_line("mission", status.t_s, 0.0, status.mission_duration_s))
+        if status.abort_t_s is not None:
+            lines += _abort_lines(status)
         else:
-            lines.append([_label("mission", _SHORT_W), (f"{DASH} no plan yet", DIM)])
-        window = status.phase_window(status.phase)
-        if window is not None:
-            lines.append(_progress_line(status.phase, status.t_s, window[0], window[1]))
-        else:
-            lines.append([_label(status.phase, _SHORT_W), (DASH, DIM)])
+            if status.mission_duration_s > 0:
+                lines.append(_progress_line("mission", status.t_s, 0.0, status.mission_duration_s))
+            else:
+                lines.append([_label("mission", _SHORT_W), (f"{DASH} no plan yet", DIM)])
+            window = status.phase_window(status.phase)
+            if window is not None:
+                lines.append(_progress_line(status.phase, status.t_s, window[0], window[1]))
+            else:
+                lines.append([_label(status.phase, _SHORT_W), (DASH, DIM)])
         lines.append(_COLUMN_HEAD)
         lines += _tracking_lines(status)
         lines += _force_lines(status)

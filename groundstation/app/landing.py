@@ -150,9 +150,11 @@ def abort_landing(r: "FlightRunner") -> None:
     while True:
         t = r.ref_time_s(s)
         if vehicle.heartbeats > r.hb_mark and not vehicle.armed:
+            r.stage = "done"
             return
         if disarm_pending is not None and disarm_pending.done:
             if disarm_pending.accepted:
+                r.stage = "done"  # disarmed: the final status says so before a HEARTBEAT does
                 return
             disarm_pending = None
         if r.telemetry.landed and disarm_pending is None:

@@ -401,7 +401,8 @@ class FlightRunner:
                             aborting=self.stage == "abort_land")
 
     def final_status(self):
-        return self.publisher.final(self.aborted, self.abort_reason, self.warnings)
+        # "done": the landing's disarm was acknowledged (or the heartbeat said so); landing.py
+        return self.publisher.final(self.aborted, self.abort_reason, self.warnings, disarmed=self.stage == "done")
 
     def facts(self) -> rundir.FlightFacts:
         """The figures report.json takes from the flight."""

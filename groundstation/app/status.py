@@ -62,6 +62,9 @@ class FlightStatus:
     # Optional extras for displays (added after the fixed fields; None = not given).
     max_tracking_error_m: float | None = None  # safety limit on |p - p_ref|; the dashboard colours the error against it
     run_dir: str | None = None  # where this flight's files are being written
+    height_m: float | None = None  # above the ground the vehicle started from, m
+    abort_t_s: float | None = None  # vehicle time of the abort (the abort landing's start)
+    abort_height_m: float | None = None  # height at the abort, m
 
     def phase_window(self, phase: str) -> tuple[float, float] | None:
         """Start and end time (s, vehicle time) of ``phase``, or None if not planned."""

@@ -70,18 +70,31 @@ class StatusPublisher:
         self._statustexts: tuple[str, ...] = ()
         self._statustext_seen = -1
         self._ticks = 0
+        self._ground_d_m: float | None = None  # down of the first position, on the ground before take-off
+        self._abort: tuple[float, float | None] | None = None  # (t_s, height_m) at the abort landing's start
+
+    def _height_m(self, pos_ned_m) -> float | None:
+        if pos_ned_m is None:
+            return None
+        if self._ground_d_m is None:
+            self._ground_d_m = float(pos_ned_m[2])
+        return self._ground_d_m - float(pos_ned_m[2])
+
+    def _link_now(self, rates_hz: dict[str, float], disarmed: bool = False) -> LinkHealth:
+        """The link's health from the session as it is now (``disarmed``: the flight saw the
+        disarm acknowledged, which the next HEARTBEAT will say too)."""
+        session = self.session
+        stats = session.connection.stats
+        hb = session.vehicle
+        return LinkHealth(
+            connected=True, heartbeat_age_s=session.heartbeat_age_s(), msg_rates_hz=rates_hz,
+            packets_received=stats.packets_received, packets_lost=stats.packets_lost,
+            armed=hb.armed and not disarmed, mode=self.profile.mode_name(hb.custom_mode))
 
     def _link(self, now_s: float) -> LinkHealth:
         self._ticks += 1
         if self._ticks % LINK_STATUS_EVERY_TICKS == 1 or not self._link_health.connected:
-            session = self.session
-            stats = session.connection.stats
-            hb = session.vehicle
-            self._link_health = LinkHealth(
-                connected=True, heartbeat_age_s=session.heartbeat_age_s(),
-                msg_rates_hz=dict(self._rates.update(now_s)),
-                packets_received=stats.packets_received, packets_lost=stats.packets_lost, armed=hb.armed,
-                mode=self.profile.mode_name(hb.custom_mode))
+            self._link_health = self._link_now(dict(self._rates.update(now_s)))
             tel = self.telemetry
             if tel.statustext_count != self._statustext_seen:
                 self._statustext_seen = tel.statustext_count
@@ -92,7 +105,8 @@ class StatusPublisher:
         """A snapshot while connecting, streaming, entering offboard and arming."""
         self.status = FlightStatus(
             mission=self.mission.name, return_mode=self.mission.return_leg.mode, phase="connect", t_s=0.0,
-            pos_ned_m=s.pos_ned_m, link=self._link(s.time_ms / 1000.0), warnings=tuple(warnings),
+            pos_ned_m=s.pos_ned_m, height_m=self._height_m(s.pos_ned_m), link=self._link(s.time_ms / 1000.0),
+            warnings=tuple(warnings),
             statustexts=self._statustexts, max_tracking_error_m=self.mission.safety.max_tracking_error_m,
             run_dir=self.run_dir)
         self.display.update(self.status)
@@ -106,6 +120,9 @@ class StatusPublisher:
         limit = self.mission.safety.max_tracking_error_m
         if error_m > WARN_TRACKING_FRACTION * limit and flying:
             warnings.append(f"tracking error {error_m:.2f} m (limit {limit:g} m)")
+        height_m = self._height_m(s.pos_ned_m)
+        if aborting and self._abort is None:
+            self._abort = (t_s, height_m)
         self.status = FlightStatus(
             mission=self.mission.name, return_mode=self.mission.return_leg.mode,
             phase="aborted" if aborting else phase, t_s=t_s,
@@ -116,12 +133,17 @@ class StatusPublisher:
             fd_true_ned_n=s.true_fd_ned_n, thrust_n=thrust_n, thrust_norm=thrust_norm,
             tilt_deg=math.degrees(tilt_from_quat(s.q_wxyz)), map_samples=map_samples,
             link=self._link(s.time_ms / 1000.0), warnings=tuple(warnings), statustexts=self._statustexts,
-            abort_reason=abort_reason, max_tracking_error_m=limit, run_dir=self.run_dir)
+            abort_reason=abort_reason, max_tracking_error_m=limit, run_dir=self.run_dir, height_m=height_m,
+            abort_t_s=self._abort[0] if self._abort else None, abort_height_m=self._abort[1] if self._abort else None)
         self.display.update(self.status)
 
-    def final(self, aborted: bool, abort_reason: str | None, warnings: Sequence[str]) -> FlightStatus:
-        """The last snapshot, for the display's closing summary."""
+    def final(self, aborted: bool, abort_reason: str | None, warnings: Sequence[str],
+              disarmed: bool = False) -> FlightStatus:
+        """The last snapshot, for the display's closing frame and summary: the link as the
+        session knows it now (``disarmed``: the flight ended with the disarm acknowledged, so the
+        frame does not show the vehicle armed because no HEARTBEAT has said so yet)."""
         base = self.status or FlightStatus(mission=self.mission.name, return_mode=self.mission.return_leg.mode)
+        link = self._link_now(base.link.msg_rates_hz, disarmed) if self.status is not None else base.link
         return replace(base, phase="aborted" if aborted else "done", abort_reason=abort_reason,
                        leg_rmse_m=self.legs.rmse_m(), leg_max_error_m=self.legs.max_error_m(),
-                       warnings=tuple(warnings))
+                       warnings=tuple(warnings), link=link)

@@ -72,3 +72,12 @@ def test_abort_is_shown():
 def test_frame_fits_common_terminal_widths(width):
     out = text(dashboard_frame.render(snapshot()), width=width)
     assert max(len(line) for line in out.splitlines()) <= width
+
+
+def test_after_an_abort_the_mission_bar_stops_and_the_landing_has_its_own():
+    # aborted at t 20 of a 50 s mission (40 %) at 1.0 m; now at t 21.2, 0.4 m: 60 % of the way down
+    out = text(dashboard_frame.render(snapshot(phase="aborted", t_s=21.2, abort_reason="tracking error",
+                                               abort_t_s=20.0, abort_height_m=1.0, height_m=0.4)))
+    assert "40%  aborted at t 20.0 s" in out
+    assert "landing" in out and "60%  height 0.40 of 1.00 m" in out and "…" not in out
+    assert "left of" not in out  # no bar pretends the mission goes on

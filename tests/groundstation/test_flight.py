@@ -375,3 +375,44 @@ def test_a_vehicle_that_requires_signing_is_said_to_when_we_do_not_sign(tmp_path
     assert vehicle.unsigned_ignored > 0 and not vehicle.armed
     assert json.loads((result.run_dir / "report.json").read_text())["abort_reason"] == result.abort_reason
 
+
+
+class _Recorder:
+    """A display that keeps every snapshot and the final one."""
+
+    def __init__(self):
+        self.final = None
+
+    def start(self) -> None: ...
+
+    def update(self, status) -> None: ...
+
+    def stop(self, final=None) -> None:
+        self.final = final
+
+
+def test_the_final_status_shows_the_vehicle_disarmed_after_the_disarm(tmp_path):
+    """The disarm's ACK ends the flight; the HEARTBEAT that says so comes later (PX4 sends it at
+    1 Hz): the final frame must not show the vehicle armed in between."""
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0))
+    on_command = vehicle.on_command
+
+    def no_heartbeat_after_disarm(m):
+        on_command(m)
+        if m.command == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM and m.param1 == 0.0:
+            vehicle._heartbeat_due = False  # the next HEARTBEAT only on the 1 s grid
+
+    vehicle.on_command = no_heartbeat_after_disarm
+    shown = _Recorder()
+    result, vehicle = run(tmp_path, mission(), vehicle, display=shown)
+    assert not result.aborted and not vehicle.armed
+    assert shown.final.phase == "done" and shown.final.link.armed is False
+
+
+def test_after_an_abort_the_final_status_has_the_abort_landing(tmp_path):
+    shown = _Recorder()
+    result, vehicle = run(tmp_path, mission(**{"safety.max_tracking_error_m": 0.0005}), display=shown)
+    final = shown.final
+    assert result.aborted and final.phase == "aborted" and final.link.armed is False
+    assert final.abort_t_s is not None and final.abort_t_s <= final.t_s
+    assert final.abort_height_m is not None and final.height_m == pytest.approx(0.0, abs=0.02)  # landed
