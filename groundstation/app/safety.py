@@ -27,4 +27,15 @@ def check_in_flight(safety, pos_ned_m: Sequence[float], error_m: float) -> None:
         raise Abort(f"geofence breach at {[round(x, 3) for x in pos_ned_m]} "
                     f"(fence {list(safety.geofence_min_ned_m)} .. {list(safety.geofence_max_ned_m)})")
     if error_m > safety.max_tracking_error_m:
-        raise Abort(f"tracking error {error_m:.3f} m exceeds max_tracking_error_m {safety.max_tracking_error_m:g}")
+        raise Abort(f"tracking error {exceeding(error_m, safety.max_tracking_error_m)} m exceeds max_tracking_error_m "
+                    f"{safety.max_tracking_error_m:g} m")
+
+
+def exceeding(value: float, limit: float, min_decimals: int = 3, max_decimals: int = 9) -> str:
+    """``value`` (> ``limit``) with the fewest decimals, at least ``min_decimals``, that still
+    read as more than the limit: 0.0201 against 0.02 is "0.0201", not "0.020"."""
+    for decimals in range(min_decimals, max_decimals + 1):
+        text = f"{value:.{decimals}f}"
+        if float(text) > limit:
+            return text
+    return f"{value:.{max_decimals}f}"
