@@ -308,6 +308,8 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
         rows = np.flatnonzero(true_rows & (phases == leg))
         idx = rows[_pick_along(pos[rows], true[rows])]
         series.append((f"true ({leg} leg, simulator)", pos[idx], true[idx], "k", 0.0025))
+    elif _finite_rows(true).any():  # e.g. aborted during the take-off: the column is there, no leg is
+        missing.append("no outbound or return leg flown: true force not drawn")
     else:
         missing.append("no fd_true in flight.csv: true force not drawn")
     if series:
@@ -347,7 +349,8 @@ def plot_map(dmap: MapData, path: Path) -> Path:
         scale = _arrow_scale(extent_m, float(fh.max(initial=0.0)))
         q = ax_top.quiver(p[idx, 1], p[idx, 0], f[idx, 1], f[idx, 0], fh[idx], cmap="viridis", angles="xy",
                           scale_units="xy", scale=scale, width=0.004)
-        fig.colorbar(q, ax=ax_top, label="horizontal |f_d| (N)", shrink=0.8)
+        # below the top view: at its right, the label ran into the force panel's axis label
+        fig.colorbar(q, ax=ax_top, location="bottom", label="horizontal |f_d| (N)", shrink=0.8, aspect=40)
         t = dmap.t_s if dmap.t_s is not None else np.arange(len(dmap), dtype=float)
         for i, name in enumerate(AXIS_NAMES):
             ax_f.plot(t, f[:, i], lw=1.0, label=f"f_d,{name}")

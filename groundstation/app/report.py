@@ -159,7 +159,15 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
     return EXIT_OK
 
 
-def _range_rows(table: Table, label: str, a: np.ndarray, axes: tuple[str, str, str], unit: str) -> None:
+TORQUE_SHOWN_SCALE = 1000.0
+"""``gcs map show`` prints torques in mN m: the recorded disturbance torques of a 154 g vehicle are
+a few mN m, which three decimals of N m show as 0.000."""
+
+
+def _range_rows(table: Table, label: str, a: np.ndarray, axes: tuple[str, str, str], unit: str,
+                scale: float = 1.0) -> None:
+    """Min, max and mean of each column of ``a`` and of its norm, times ``scale``, in ``unit``."""
+    a = np.asarray(a, dtype=float) * scale
     for i, axis in enumerate(axes):
         col = a[:, i]
         table.add_row(f"{label} {axis}", f"{np.nanmin(col):+.3f}", f"{np.nanmax(col):+.3f}",
@@ -196,7 +204,7 @@ def map_show_command(path: str | os.PathLike, console: Console | None = None) ->
             table.add_row(f"position {axis}", f"{col.min():+.3f}", f"{col.max():+.3f}", f"{col.mean():+.3f}", "m")
         _range_rows(table, "force", dmap.force_ned_n, ("N", "E", "D"), "N")
         if dmap.torque_frd_nm is not None:
-            _range_rows(table, "torque", dmap.torque_frd_nm, ("x", "y", "z"), "N m")
+            _range_rows(table, "torque", dmap.torque_frd_nm, ("x", "y", "z"), "mN m", TORQUE_SHOWN_SCALE)
         console.print(table)
     if dmap.meta:
         console.print("meta: " + ", ".join(f"{k}={v}" for k, v in dmap.meta.items()), highlight=False,

@@ -47,6 +47,19 @@ def test_no_true_force_and_no_map_are_skipped_and_said(tmp_path):
     assert _count_colour(mpimg.imread(run / "plots" / "topview.png"), MAP_ARROW_RGB) == 0
 
 
+def test_a_run_aborted_before_any_leg_does_not_say_the_true_force_is_missing(tmp_path):
+    """The log has fd_true (on the take-off); only no leg was flown to draw it along."""
+    run = make_run(tmp_path / "run", with_map=False)
+    table = runlog.read_flight_csv(run / "flight.csv")
+    keep = table.phase == "takeoff"
+    lines = (run / "flight.csv").read_text().splitlines()
+    (run / "flight.csv").write_text("\n".join([lines[0]] + [l for l, k in zip(lines[1:], keep) if k]) + "\n")
+    notes = []
+    plots.write_plots(run, notes)
+    assert "topview.png: no outbound or return leg flown: true force not drawn" in notes
+    assert not any("no fd_true" in n for n in notes)
+
+
 def test_missing_flight_csv_is_named(tmp_path):
     run = make_run(tmp_path / "run")
     (run / "flight.csv").unlink()

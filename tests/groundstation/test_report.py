@@ -101,7 +101,8 @@ def test_map_show_prints_contents_and_draws_beside_the_map(tmp_path):
     assert "time 0.20 .. 1.20 s" in out  # 0.2 s + 50 * 20 ms
     assert "-1.000" in out and "+1.000" in out  # east extent
     assert "+0.100" in out and "+0.300" in out and "+0.200" in out  # force north min, max, mean
-    assert "torque z" in out and "+0.001" in out
+    torque_z = next(line for line in out.splitlines() if "torque z" in line)
+    assert torque_z.split()[2:] == ["+1.000", "+1.000", "+1.000", "mN", "m"]  # 0.001 N m, shown in mN m
     assert "rate_hz=50" in out
     png = run / "map.png"
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
