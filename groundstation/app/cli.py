@@ -72,14 +72,22 @@ def build_parser() -> argparse.ArgumentParser:
                           "passing); overrides the mission's ready_timeout_s (default 90)")
     fly.set_defaults(func=_fly)
 
-    report = sub.add_parser("report", help="summary and plots of a run directory")
+    report = sub.add_parser("report", help="summary and plots of a run directory",
+                            description="Read a run directory back: redraw plots/*.png from flight.csv and map.npz "
+                                        "and print the summary (each leg's RMSE, the phases, the warnings, the "
+                                        "abort reason, the files). Exits 0 (a missing map.npz or true force is "
+                                        "only a note), or 2 naming the file when report.json or flight.csv is "
+                                        "missing or corrupt, or map.npz is corrupt.")
     report.add_argument("run_dir", metavar="RUN_DIR")
     report.set_defaults(func=_report)
 
     map_p = sub.add_parser("map", help="disturbance maps")
     map_sub = map_p.add_subparsers(dest="map_command", metavar="ACTION")
     map_sub.required = True
-    show = map_sub.add_parser("show", help="what a map.npz holds, and a picture of it")
+    show = map_sub.add_parser("show", help="what a map.npz holds, and a picture of it",
+                              description="Print what MAP.npz holds (samples, time span, extent, force and torque "
+                                          "ranges, meta) and draw it to MAP.png beside it. Exits 0, or 2 naming the "
+                                          "file when it is missing or not a valid map.")
     show.add_argument("path", metavar="MAP.npz")
     show.set_defaults(func=_map_show)
 

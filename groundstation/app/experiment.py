@@ -162,8 +162,9 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
     if not options.lockstep:
         say("warning: without --lockstep a flight and its still-air twin may not tick in step; the wind-induced "
             "figures then stop the experiment with an error")
-    say(f"experiment {mission.name}: {len(plans)} flights ({len(options.variants)} variants x {options.repeats} "
-        f"repeats, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
+    n_variants, n_repeats = len(options.variants), options.repeats
+    say(f"experiment {mission.name}: {len(plans)} flights ({n_variants} variant{'s' if n_variants > 1 else ''} x "
+        f"{n_repeats} repeat{'s' if n_repeats > 1 else ''}, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
         f"in {out_dir}")
     outcomes: list[FlightOutcome] = []
     wall0 = time.monotonic()

@@ -249,10 +249,20 @@ def print_summary(data: Mapping, console) -> None:
                       "" if base else _change(r.get("return_wind_rmse_m")))
     console.print(table)
     red = data["reduction_pct"]
-    say = lambda text: console.print(text, markup=False, highlight=False)  # noqa: E731
-    say(f"map against baseline: return RMSE {reduction_words(red['map_vs_baseline'])}, its wind-induced part "
-        f"{reduction_words(red['wind_map_vs_baseline'])}; oracle against baseline: {reduction_words(red['oracle_vs_baseline'])} "
-        "(the paper: map 43 % lower in the jet, 14 % in the complex flow)")
+    say = lambda text: console.print(text, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
+    flown = set(data["variants"])
+    if "baseline" not in flown:
+        say("no reductions: they are against baseline, which was not flown (add it to --variants)")
+    else:
+        parts = []
+        if "map" in flown:
+            parts.append(f"map against baseline: return RMSE {reduction_words(red['map_vs_baseline'])}, its "
+                         f"wind-induced part {reduction_words(red['wind_map_vs_baseline'])}")
+        if "oracle" in flown:
+            parts.append(f"oracle against baseline: {reduction_words(red['oracle_vs_baseline'])}")
+        if parts:
+            say("; ".join(parts) + (" (the paper: map 43 % lower in the jet, 14 % in the complex flow)"
+                                    if "map" in flown else ""))
     chk = data.get("checks", {})
     if chk.get("map_return_wind_le_outbound_wind") is not None:
         say(f"map's wind-induced return error {chk['map_return_wind_rmse_m'] * 1000:.1f} mm at "

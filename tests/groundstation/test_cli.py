@@ -76,3 +76,11 @@ def test_a_used_out_dir_is_refused_before_anything_starts(tmp_path, capsys, comm
 def test_overwrite_needs_out(capsys):
     assert cli.main(["fly", str(SHORT_MISSION), "--sitl", "--overwrite"]) == 2
     assert "--overwrite: only with --out" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", [["report"], ["map", "show"], ["fly"], ["experiment"]])
+def test_every_command_says_what_it_does_in_its_help(capsys, command):
+    assert cli.main(command + ["--help"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    usage, _, rest = out.partition("positional arguments")
+    assert len(usage.split(" ", 1)[1]) > 80  # a description after the usage line, not only the usage

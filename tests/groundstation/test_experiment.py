@@ -307,3 +307,20 @@ def test_overwrite_replaces_an_earlier_experiment_and_nothing_else(tmp_path):
     with pytest.raises(RunDirError, match="holds no experiment.json: nothing removed"):
         run_experiment(load_mission(JET_MISSION), ExperimentOptions(**dict(options, out_dir=other, overwrite=True)))
     assert (other / "notes.txt").exists()
+
+
+@pytest.mark.parametrize("variants, says, never", [
+    (("map",), "no reductions: they are against baseline, which was not flown", "return RMSE -"),
+    (("baseline", "oracle"), "oracle against baseline:", "map against baseline"),
+])
+def test_with_fewer_variants_the_summary_says_only_what_was_compared(tmp_path, variants, says, never):
+    from rich.console import Console
+
+    console = Console(record=True, width=200)
+    result = run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+        repeats=1, variants=variants, out_dir=tmp_path, fly=FakeFly(), console=console, slow_comparison=False))
+    experiment.print_summary(result.data, console)
+    text = console.export_text()
+    assert says in text and never not in text and " -," not in text
+    n = len(variants)
+    assert f"({n} variant{'s' if n > 1 else ''} x 1 repeat," in text
