@@ -7,14 +7,18 @@ STAMP  := $(VENV)/.installed
 .PHONY: demo test test-fast bench clean
 
 $(BIN)/python:
+	@echo "== creating the virtual environment $(VENV)"
 	$(PYTHON) -m venv $(VENV)
 
 $(STAMP): $(BIN)/python pyproject.toml
+	@echo "== installing windback and its dependencies into $(VENV) (once; about a minute, quiet while it works)"
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
-	touch $(STAMP)
+	@touch $(STAMP)
+	@echo "== installed: $(BIN)/gcs and $(BIN)/sitl"
 
 demo: $(STAMP)
+	@echo "== flying missions/jet_roundtrip.yaml against the simulated vehicle, in real time (about 45 s; Ctrl-C lands)"
 	$(BIN)/gcs fly missions/jet_roundtrip.yaml --sitl
 
 test: $(STAMP)
