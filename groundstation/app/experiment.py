@@ -58,9 +58,11 @@ from groundstation.app.experiment_plan import (DEFAULT_FIRST_SEED, DEFAULT_REPEA
                                                FlightOutcome, FlightPlan, TickMismatchError, plan_flights,
                                                slow_mission, world_dir_name, write_slow_mission_file)
 from groundstation.app.mission import RETURN_MODES, Mission
+from groundstation.app.stop_signals import interrupt_reason
 
 INTERRUPTED_PREFIX = "interrupted"
-"""flight.fly's abort reason after Ctrl-C starts with this (the vehicle was landed)."""
+"""flight.fly's abort reason after Ctrl-C, SIGTERM or SIGHUP starts with this (the vehicle was
+landed; ``stop_signals.interrupt_reason``)."""
 
 
 @dataclass
@@ -180,10 +182,10 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
             say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
                 f"({time.monotonic() - t0:.1f} s)")
             if outcome.aborted and (outcome.abort_reason or "").startswith(INTERRUPTED_PREFIX):
-                stopped = "interrupted by the user"  # the flight landed; fly no more
+                stopped = outcome.abort_reason  # Ctrl-C or a stop signal; the flight landed; fly no more
                 break
-    except KeyboardInterrupt:
-        stopped = "interrupted by the user"
+    except KeyboardInterrupt as exc:
+        stopped = interrupt_reason(exc)
     except BaseException as exc:
         _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv,
                        f"{type(exc).__name__}: {exc}")

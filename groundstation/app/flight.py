@@ -6,7 +6,8 @@ state machine, and writes the run directory (``rundir``). It validates nothing i
 mission is already a checked ``Mission``) and raises only for "cannot fly at all":
 ``NoLinkError`` (no heartbeat, exit 3), ``LinkError``/``SitlError`` (no transport, no SITL).
 Everything that goes wrong once the vehicle is there ends as an aborted flight
-(``FlightResult.aborted``, exit 4) with the run directory written.
+(``FlightResult.aborted``, exit 4) with the run directory written; a flight that cannot start
+(or is interrupted before it flies) still leaves report.json saying why.
 """
 
 from __future__ import annotations

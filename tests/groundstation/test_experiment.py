@@ -252,7 +252,7 @@ def test_ctrl_c_lands_the_flight_and_stops_the_experiment(tmp_path):
             slow_comparison=False))
     assert len(fake.calls) == 3  # baseline seed 1, its twin, map seed 1 (interrupted): no twin, no more
     data = json.loads((tmp_path / "experiment.json").read_text())
-    assert data["incomplete"] == "interrupted by the user"
+    assert data["incomplete"] == "interrupted by the user (Ctrl-C)"
     assert data["aborted_flights"] == ["jet/map/seed1"]
     assert data["variants"]["baseline"]["seeds"] == [1] and data["variants"]["map"]["seeds"] == []
 
