@@ -8,11 +8,15 @@ what kind it was (DESIGN "Command line"):
   file, the key and the problem)
 - 3 no link: no vehicle heartbeat in time, a connection that cannot be opened, a SITL that
   would not start
-- 4 the flight was aborted (safety, a refused command, Ctrl-C); the run directory is written
+- 4 the flight was aborted (safety, a refused command, Ctrl-C, SIGTERM or SIGHUP); the run
+  directory is written
+- 128 + the signal's number (130 Ctrl-C, 143 SIGTERM, 129 SIGHUP) when stopped before the
+  flight began; the run directory says so
 
-``gcs experiment`` exits the same way (4: a flight aborted, its figures leave it out), with 130
-for Ctrl-C (the flight in progress lands, no more are flown) and 1 when a flight and its
-still-air twin do not tick in step.
+SIGTERM and SIGHUP are handled as Ctrl-C is (``stop_signals``). ``gcs experiment`` exits the
+same way (4: a flight aborted, its figures leave it out), with 130 when interrupted (the flight
+in progress lands, no more are flown) and 1 when a flight and its still-air twin do not tick in
+step.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ from typing import Sequence
 from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_INTERNAL, EXIT_INTERRUPTED, EXIT_NO_LINK
 from groundstation.app.experiment import DEFAULT_FIRST_SEED, DEFAULT_REPEATS, DEFAULT_VARIANTS
 from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
+from groundstation.app.stop_signals import interrupt_exit_code, interrupt_reason, stop_signals_interrupt
+from groundstation.app.terminal import make_console
 
 
 def _error(command: str, message: str, code: int) -> int:
@@ -49,7 +55,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                       "(udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT, /dev/tty...); "
                                                       "not with --sitl")
     fly.add_argument("--return-mode", choices=RETURN_MODES, help="overrides the mission's return.mode")
-    fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/)")
+    fly.add_argument("--out", metavar="DIR", help="run directory (default runs/<UTC time>-<mission>/); "
+                                                  "refused if it is not empty, unless --overwrite")
+    fly.add_argument("--overwrite", action="store_true", help="with --out: replace the run in DIR (its files are "
+                                                              "removed first; anything else in DIR refuses)")
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
     fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
@@ -63,14 +72,22 @@ def build_parser() -> argparse.ArgumentParser:
                           "passing); overrides the mission's ready_timeout_s (default 90)")
     fly.set_defaults(func=_fly)
 
-    report = sub.add_parser("report", help="summary and plots of a run directory")
+    report = sub.add_parser("report", help="summary and plots of a run directory",
+                            description="Read a run directory back: redraw plots/*.png from flight.csv and map.npz "
+                                        "and print the summary (each leg's RMSE, the phases, the warnings, the "
+                                        "abort reason, the files). Exits 0 (a missing map.npz or true force is "
+                                        "only a note), or 2 naming the file when report.json or flight.csv is "
+                                        "missing or corrupt, or map.npz is corrupt.")
     report.add_argument("run_dir", metavar="RUN_DIR")
     report.set_defaults(func=_report)
 
     map_p = sub.add_parser("map", help="disturbance maps")
     map_sub = map_p.add_subparsers(dest="map_command", metavar="ACTION")
     map_sub.required = True
-    show = map_sub.add_parser("show", help="what a map.npz holds, and a picture of it")
+    show = map_sub.add_parser("show", help="what a map.npz holds, and a picture of it",
+                              description="Print what MAP.npz holds (samples, time span, extent, force and torque "
+                                          "ranges, meta) and draw it to MAP.png beside it. Exits 0, or 2 naming the "
+                                          "file when it is missing or not a valid map.")
     show.add_argument("path", metavar="MAP.npz")
     show.set_defaults(func=_map_show)
 
@@ -92,7 +109,10 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"seed of the first repeat (default {DEFAULT_FIRST_SEED}; repeat i flies S + i - 1)")
     exp.add_argument("--world", metavar="NAME|PATH", help="overrides the mission's sitl.world")
     _link_arguments(exp)
-    exp.add_argument("--out", metavar="DIR", help="experiment directory (default runs/<UTC time>-<mission>-experiment/)")
+    exp.add_argument("--out", metavar="DIR", help="experiment directory (default runs/<UTC time>-<mission>-experiment/); "
+                                                  "refused if it is not empty, unless --overwrite")
+    exp.add_argument("--overwrite", action="store_true", help="with --out: replace the experiment in DIR (emptied "
+                                                              "first; a DIR without experiment.json refuses)")
     exp.add_argument("--no-slow-comparison", action="store_true",
                      help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
@@ -139,9 +159,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2), message already printed
         return int(exc.code) if isinstance(exc.code, int) else EXIT_BAD_INPUT
     try:
-        return int(args.func(args))
-    except KeyboardInterrupt:
-        return _error("gcs", "interrupted", EXIT_INTERRUPTED)
+        with stop_signals_interrupt():
+            return int(args.func(args))
+    except KeyboardInterrupt as exc:
+        return _error("gcs", interrupt_reason(exc), interrupt_exit_code(exc))
 
 
 def _link_arguments(p: argparse.ArgumentParser) -> None:
@@ -166,11 +187,10 @@ def _with_link(args: argparse.Namespace, mission):
 
 
 def _fly(args: argparse.Namespace) -> int:
-    from rich.console import Console
-
     from groundstation.app.flight import FlyOptions, fly
+    from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError
+    from groundstation.link.connection import LinkError, SigningKeyError, load_signing_key
     from groundstation.app.preflight import NotReadyError
     from groundstation.link.session import NoLinkError
 
@@ -202,14 +222,21 @@ def _fly(args: argparse.Namespace) -> int:
     for opt, value in (("--heartbeat-timeout", args.heartbeat_timeout), ("--ready-timeout", args.ready_timeout)):
         if value is not None and not value > 0:
             return _error(cmd, f"{opt}: must be > 0, got {value}", EXIT_BAD_INPUT)
-    console = Console()
-    options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, dashboard=not args.no_dashboard,
-                         sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
+    if args.signing_key_file is not None:  # the mission's own key file is checked with the mission
+        try:
+            load_signing_key(args.signing_key_file)
+        except SigningKeyError as exc:
+            return _error(cmd, f"--signing-key-file: {exc}", EXIT_BAD_INPUT)
+    if args.overwrite and not args.out:
+        return _error(cmd, "--overwrite: only with --out (a default run directory is always new)", EXIT_BAD_INPUT)
+    console = make_console()
+    options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
+                         dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
                          console=console)
     try:
         result = fly(mission, options)
-    except MissionError as exc:
+    except (MissionError, SigningKeyError, RunDirError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, NotReadyError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)
@@ -217,13 +244,13 @@ def _fly(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_NO_LINK)
     except SitlError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
-    except KeyboardInterrupt:
-        return _error(cmd, "interrupted", EXIT_INTERRUPTED)
+    except KeyboardInterrupt as exc:
+        return _error(cmd, interrupt_reason(exc), interrupt_exit_code(exc))
     except Exception as exc:  # a bug: still one line, with the type
         return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
     try:
         from groundstation.app import report
-        report.print_summary(result.run_dir, console)
+        report.print_summary(result.run_dir, console, show_warnings=False)  # the display showed each once
     except Exception as exc:
         console.print(f"(summary unavailable: {exc})", markup=False, highlight=False)
     if result.aborted:
@@ -234,11 +261,10 @@ def _fly(args: argparse.Namespace) -> int:
 
 def _experiment(args: argparse.Namespace) -> int:
     """``gcs experiment``: returns the exit code (0 done, 2 bad input, 3 no link, 4 a flight aborted)."""
-    from rich.console import Console
-
     from groundstation.app import experiment, experiment_plots
+    from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError
+    from groundstation.link.connection import LinkError, SigningKeyError
     from groundstation.link.session import NoLinkError
 
     cmd = "gcs experiment"
@@ -249,10 +275,13 @@ def _experiment(args: argparse.Namespace) -> int:
         mission = _with_link(args, load_mission(args.mission))
     except MissionError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    console = Console()
+    if args.overwrite and not args.out:
+        return _error(cmd, "--overwrite: only with --out (a default experiment directory is always new)",
+                      EXIT_BAD_INPUT)
+    console = make_console()
     options = experiment.ExperimentOptions(
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
-        first_seed=args.first_seed, out_dir=args.out, world=args.world, slow_comparison=not args.no_slow_comparison,
+        first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
         flight_plots=args.flight_plots, draw_plots=None if args.no_plots else experiment_plots.write_plots,
         console=console)
     try:
@@ -263,7 +292,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_INTERNAL)
     except experiment.ExperimentError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except MissionError as exc:
+    except (MissionError, SigningKeyError, RunDirError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     except (NoLinkError, LinkError) as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)
@@ -278,12 +307,12 @@ def _experiment(args: argparse.Namespace) -> int:
 
 def _report(args: argparse.Namespace) -> int:
     from groundstation.app import report
-    return report.report_command(args.run_dir)
+    return report.report_command(args.run_dir, make_console())
 
 
 def _map_show(args: argparse.Namespace) -> int:
     from groundstation.app import report
-    return report.map_show_command(args.path)
+    return report.map_show_command(args.path, make_console())
 
 
 if __name__ == "__main__":  # pragma: no cover

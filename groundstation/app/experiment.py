@@ -42,6 +42,7 @@ cores), each SITL on its own free ports (``flight.fly`` chooses them).
 from __future__ import annotations
 
 import os
+import shutil
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,9 +58,11 @@ from groundstation.app.experiment_plan import (DEFAULT_FIRST_SEED, DEFAULT_REPEA
                                                FlightOutcome, FlightPlan, TickMismatchError, plan_flights,
                                                slow_mission, world_dir_name, write_slow_mission_file)
 from groundstation.app.mission import RETURN_MODES, Mission
+from groundstation.app.stop_signals import interrupt_reason
 
 INTERRUPTED_PREFIX = "interrupted"
-"""flight.fly's abort reason after Ctrl-C starts with this (the vehicle was landed)."""
+"""flight.fly's abort reason after Ctrl-C, SIGTERM or SIGHUP starts with this (the vehicle was
+landed; ``stop_signals.interrupt_reason``)."""
 
 
 @dataclass
@@ -81,14 +84,28 @@ class _NullDisplay:
     def stop(self, final=None) -> None: ...
 
 
+EXPERIMENT_FILE = "experiment.json"
+
+
 def make_out_dir(mission: Mission, options: ExperimentOptions) -> Path:
-    """``--out DIR`` (created if needed) or a new ``runs/<UTC time>-<mission>-experiment/``."""
+    """``--out DIR`` (created if needed) or a new ``runs/<UTC time>-<mission>-experiment/``.
+
+    A DIR that is not empty is refused (RunDirError), so no flight of an earlier experiment is
+    mixed into this one's; with ``options.overwrite`` an earlier experiment's directory (it holds
+    experiment.json) is emptied first. Anything else is never removed."""
+    from groundstation.app.rundir import RunDirError, new_run_dir, refuse_used_dir
+
     if options.out_dir is not None:
         out = Path(options.out_dir)
+        if options.overwrite and out.is_dir() and any(out.iterdir()):
+            if not (out / EXPERIMENT_FILE).is_file():
+                raise RunDirError(f"{out}: --overwrite replaces an experiment, but it holds no {EXPERIMENT_FILE}: "
+                                  "nothing removed")
+            for p in out.iterdir():
+                shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+        refuse_used_dir(out, "experiment")
         out.mkdir(parents=True, exist_ok=True)
         return out
-    from groundstation.app.rundir import new_run_dir
-
     return new_run_dir(options.runs_root, f"{mission.name}-experiment")
 
 
@@ -147,8 +164,9 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
     if not options.lockstep:
         say("warning: without --lockstep a flight and its still-air twin may not tick in step; the wind-induced "
             "figures then stop the experiment with an error")
-    say(f"experiment {mission.name}: {len(plans)} flights ({len(options.variants)} variants x {options.repeats} "
-        f"repeats, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
+    n_variants, n_repeats = len(options.variants), options.repeats
+    say(f"experiment {mission.name}: {len(plans)} flights ({n_variants} variant{'s' if n_variants > 1 else ''} x "
+        f"{n_repeats} repeat{'s' if n_repeats > 1 else ''}, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
         f"in {out_dir}")
     outcomes: list[FlightOutcome] = []
     wall0 = time.monotonic()
@@ -164,10 +182,10 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
             say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
                 f"({time.monotonic() - t0:.1f} s)")
             if outcome.aborted and (outcome.abort_reason or "").startswith(INTERRUPTED_PREFIX):
-                stopped = "interrupted by the user"  # the flight landed; fly no more
+                stopped = outcome.abort_reason  # Ctrl-C or a stop signal; the flight landed; fly no more
                 break
-    except KeyboardInterrupt:
-        stopped = "interrupted by the user"
+    except KeyboardInterrupt as exc:
+        stopped = interrupt_reason(exc)
     except BaseException as exc:
         _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv,
                        f"{type(exc).__name__}: {exc}")
@@ -181,7 +199,7 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
     except ExperimentError as exc:  # e.g. a twin whose ticks do not line up: say so in the file too
         _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, str(exc))
         raise
-    write_json_atomic(out_dir / "experiment.json", data)
+    write_json_atomic(out_dir / EXPERIMENT_FILE, data)
     plots: list[Path] = []
     if options.draw_plots is not None:
         try:
@@ -202,7 +220,7 @@ def _write_partial(mission: Mission, options: ExperimentOptions, outcomes: Seque
                             for o in outcomes], "figures_error": str(exc)}
     data["incomplete"] = reason
     try:
-        write_json_atomic(out_dir / "experiment.json", data)
+        write_json_atomic(out_dir / EXPERIMENT_FILE, data)
     except OSError:
         pass
 

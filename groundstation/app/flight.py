@@ -6,7 +6,8 @@ state machine, and writes the run directory (``rundir``). It validates nothing i
 mission is already a checked ``Mission``) and raises only for "cannot fly at all":
 ``NoLinkError`` (no heartbeat, exit 3), ``LinkError``/``SitlError`` (no transport, no SITL).
 Everything that goes wrong once the vehicle is there ends as an aborted flight
-(``FlightResult.aborted``, exit 4) with the run directory written.
+(``FlightResult.aborted``, exit 4) with the run directory written; a flight that cannot start
+(or is interrupted before it flies) still leaves report.json saying why.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from groundstation.app.mission import Mission
 from groundstation.app.runner import FlightRunner
 from groundstation.app.safety import Abort
 from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port
+from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.connection import Connection, LinkError, PymavlinkTransport, load_signing_key
 from groundstation.link.profiles import get_profile
 from groundstation.link.session import NoLinkError, Session
@@ -43,6 +45,7 @@ class FlyOptions:
     connect: str | None = None  # override the mission's connection URL
     return_mode: str | None = None  # override return.mode
     out_dir: str | os.PathLike | None = None  # default runs/<UTC time>-<mission>/
+    overwrite: bool = False  # an out_dir that holds a run: replace it (else rundir.RunDirError)
     runs_root: str | os.PathLike = "runs"
     dashboard: bool = True  # live dashboard when stdout is a TTY
     heartbeat_timeout_s: float | None = None  # default HEARTBEAT_TIMEOUT_S (SITL_HEARTBEAT_TIMEOUT_S with sitl)
@@ -108,7 +111,9 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
         say(f"starting sitl: world {cfg.world}, seed {cfg.seed}{', lockstep' if cfg.lockstep else ''}{radio}")
         try:
             sitl.start()
-        except BaseException:
+        except BaseException:  # a stop signal may arrive just after the child started: stop it too
+            sitl.stop()
+            sitl.cleanup_log()
             transport.close()
             raise
         return transport, f"udpin:127.0.0.1:{port}", sitl
@@ -120,8 +125,9 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
 def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     """Fly ``mission`` once and write its run directory (module docstring).
 
-    Raises NoLinkError (no heartbeat in time), LinkError (the connection cannot be opened),
-    SitlError (the SITL child failed).
+    Raises RunDirError (``out_dir`` holds something, before anything starts), NoLinkError (no
+    heartbeat in time), LinkError (the connection cannot be opened), SitlError (the SITL child
+    failed); the last three with report.json written, saying why.
     """
     from rich.console import Console
 
@@ -141,7 +147,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     key_file = options.signing_key_file or mission.signing_key_file
     signing_key = load_signing_key(key_file) if key_file else None
 
-    run_dir = rundir.make_run_dir(mission.name, options.out_dir, options.runs_root)
+    run_dir = rundir.make_run_dir(mission.name, options.out_dir, options.runs_root, options.overwrite)
     say(f"run directory: {run_dir}")
     sitl: SitlProcess | None = None
     connection: Connection | None = None
@@ -158,7 +164,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
 
     try:
         transport, url, sitl = _open_link(mission, options, key_file, say)
-        connection = Connection(transport, tlog_path=run_dir / "telemetry.tlog", signing_key=signing_key)
+        connection = Connection(transport, tlog_path=run_dir / rundir.TLOG_FILE, signing_key=signing_key)
         session = Session(connection)
         telemetry = Telemetry(session)
         session.decode_only_handled()
@@ -171,9 +177,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
                               world=mission.sitl.world if options.sitl else None,
                               ready_timeout_s=options.ready_timeout_s,
                               spin_up_s=(profile.arming_delay_s, ready.spin_up_s))
-        runner.warnings.extend(ready.warnings)
-        for w in ready.warnings:
-            say(f"warning: {w}")
+        runner.warnings.extend(ready.warnings)  # the display shows each once
         display = _make_display(options, console)
         runner.display = display
         display.start()
@@ -193,11 +197,12 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
             display.stop(runner.final_status() if runner is not None else None)
             display = None
         _finish(connection, sitl)
-        if runner is not None:  # a bug mid-flight: keep what was flown
-            try:
-                report(True, f"internal error: {type(exc).__name__}: {exc}")
-            except Exception as write_exc:  # noqa: BLE001 - the original error is the one raised
-                say(f"warning: report.json not written: {write_exc}")
+        # the run directory says why there is no flight (no heartbeat, a SITL that would not
+        # start, an interrupt while connecting) or why it ended (a bug mid-flight: keep what was flown)
+        try:
+            report(True, failure_reason(exc))
+        except Exception as write_exc:  # noqa: BLE001 - the original error is the one raised
+            say(f"warning: report.json not written: {write_exc}")
         raise
     if display is not None:
         display.stop(runner.final_status())
@@ -207,6 +212,17 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         rundir.write_plots(run_dir, say)
     return FlightResult(run_dir, result, runner.aborted, runner.abort_reason, runner.times.vehicle_time_s,
                         runner.times.wall_time_s, runner.times.ticks)
+
+
+def failure_reason(exc: BaseException) -> str:
+    """report.json's ``abort_reason`` for an exception that ended ``fly``: the error's own
+    message where it is an expected one (it names the link, the SITL or the signal), else
+    ``internal error: TYPE: MESSAGE``."""
+    if isinstance(exc, KeyboardInterrupt):
+        return interrupt_reason(exc)
+    if isinstance(exc, (NoLinkError, LinkError, SitlError)):
+        return f"did not start: {exc}"
+    return f"internal error: {type(exc).__name__}: {exc}"
 
 
 def _finish(connection: Connection | None, sitl: SitlProcess | None) -> None:

@@ -47,6 +47,8 @@ SIGNING_EPOCH_UNIX_S = 1420070400
 """MAVLink 2 signing time stamps count 10 us units from 2015-01-01T00:00:00Z."""
 
 _TLOG_STAMP = struct.Struct(">Q")
+MAVLINK_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
+"""Bit of a MAVLink 2 frame's incompat_flags that says it carries a signature."""
 
 URL_KINDS = ("udpin", "udpout", "udp", "tcp", "tcpin")
 
@@ -59,6 +61,16 @@ instead of pymavlink's generic decoder (a third of the cost; same fields, same c
 
 class LinkError(Exception):
     """The transport could not be opened or used; the message names the URL and the cause."""
+
+
+class SigningKeyError(ValueError):
+    """A signing key file that cannot be read or holds no key: bad input (exit 2), not a link
+    problem. ``path`` is the file, ``problem`` what is wrong with it."""
+
+    def __init__(self, path: str | os.PathLike, problem: str):
+        super().__init__(f"{path}: {problem}")
+        self.path = str(path)
+        self.problem = problem
 
 
 class ConnectionUrlError(ValueError):
@@ -134,20 +146,20 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     """Read a MAVLink 2 signing key (32 bytes) from a file, in the form ``sitl --signing-key-file`` reads:
     64 hexadecimal characters (surrounding white space ignored) or exactly 32 raw bytes.
 
-    Raises LinkError naming the file when it cannot be read or holds neither form.
+    Raises SigningKeyError naming the file when it cannot be read or holds neither form.
     """
     try:
         with open(path, "rb") as fh:
             data = fh.read()
     except OSError as exc:
-        raise LinkError(f"{path}: cannot read signing key ({exc.strerror or exc})") from None
+        raise SigningKeyError(path, f"cannot read the signing key ({exc.strerror or exc})") from None
     text = data.strip()
     if re.fullmatch(rb"[0-9A-Fa-f]{64}", text):
         return bytes.fromhex(text.decode("ascii"))
     if len(data) == 32:
         return data
-    raise LinkError(f"{path}: a signing key file holds 64 hexadecimal characters or 32 raw bytes "
-                    f"(got {len(data)} bytes)")
+    raise SigningKeyError(path, f"not a signing key: it holds {len(data)} bytes, neither 64 hexadecimal "
+                                "characters nor 32 raw bytes")
 
 
 class Transport(Protocol):
@@ -264,6 +276,7 @@ class LinkStats:
     bytes_received: int = 0
     bad_data: int = 0  # frames that failed CRC, length or signature checks
     unsigned_received: int = 0  # accepted although unsigned (signing on, see Connection)
+    signed_received: int = 0  # frames that carry a signature (checked only when we have a key)
 
     @property
     def loss_fraction(self) -> float:
@@ -486,6 +499,8 @@ class Connection:
                         self._accept(m, out)
                 continue
             self._count_seq(sysid, compid, seq)
+            if magic == 0xFD and frame[2] & MAVLINK_IFLAG_SIGNED:
+                self.stats.signed_received += 1
             self.skipped_by_id[msg_id] = self.skipped_by_id.get(msg_id, 0) + 1
             if self._tlog is not None:
                 self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + frame)
@@ -507,6 +522,8 @@ class Connection:
             return
         header = m._header
         self._count_seq(header.srcSystem, header.srcComponent, header.seq)
+        if header.incompat_flags & MAVLINK_IFLAG_SIGNED:
+            self.stats.signed_received += 1
         if self._tlog is not None:
             self._tlog.write(_TLOG_STAMP.pack(int(time.time() * 1e6)) + bytes(m.get_msgbuf()))
         out.append(m)

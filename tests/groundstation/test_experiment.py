@@ -252,7 +252,7 @@ def test_ctrl_c_lands_the_flight_and_stops_the_experiment(tmp_path):
             slow_comparison=False))
     assert len(fake.calls) == 3  # baseline seed 1, its twin, map seed 1 (interrupted): no twin, no more
     data = json.loads((tmp_path / "experiment.json").read_text())
-    assert data["incomplete"] == "interrupted by the user"
+    assert data["incomplete"] == "interrupted by the user (Ctrl-C)"
     assert data["aborted_flights"] == ["jet/map/seed1"]
     assert data["variants"]["baseline"]["seeds"] == [1] and data["variants"]["map"]["seeds"] == []
 
@@ -286,3 +286,41 @@ def test_flights_of_a_world_file_live_under_its_stem(tmp_path):
     plans = experiment.plan_flights(mission, options, tmp_path)
     assert [p.run_dir.relative_to(tmp_path).parts[0] for p in plans] == ["gusty_hall", "still"]
     assert plans[0].world == "some/dir/gusty_hall.yaml"  # the SITL still gets the file's path
+
+
+def test_overwrite_replaces_an_earlier_experiment_and_nothing_else(tmp_path):
+    from groundstation.app.rundir import RunDirError
+
+    out = tmp_path / "exp"
+    (out / "jet" / "map" / "seed1").mkdir(parents=True)
+    (out / "jet" / "map" / "seed1" / "map.png").write_text("old")
+    (out / "experiment.json").write_text("{}")
+    options = dict(repeats=1, variants=("baseline",), out_dir=out, fly=FakeFly(), quiet=True, slow_comparison=False)
+    with pytest.raises(RunDirError, match="not empty"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(**options))
+    run_experiment(load_mission(JET_MISSION), ExperimentOptions(overwrite=True, **options))
+    assert not (out / "jet" / "map").exists()  # nothing of the old experiment is left beside the new
+    assert json.loads((out / "experiment.json").read_text())["variants"].keys() == {"baseline"}
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirError, match="holds no experiment.json: nothing removed"):
+        run_experiment(load_mission(JET_MISSION), ExperimentOptions(**dict(options, out_dir=other, overwrite=True)))
+    assert (other / "notes.txt").exists()
+
+
+@pytest.mark.parametrize("variants, says, never", [
+    (("map",), "no reductions: they are against baseline, which was not flown", "return RMSE -"),
+    (("baseline", "oracle"), "oracle against baseline:", "map against baseline"),
+])
+def test_with_fewer_variants_the_summary_says_only_what_was_compared(tmp_path, variants, says, never):
+    from rich.console import Console
+
+    console = Console(record=True, width=200)
+    result = run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+        repeats=1, variants=variants, out_dir=tmp_path, fly=FakeFly(), console=console, slow_comparison=False))
+    experiment.print_summary(result.data, console)
+    text = console.export_text()
+    assert says in text and never not in text and " -," not in text
+    n = len(variants)
+    assert f"({n} variant{'s' if n > 1 else ''} x 1 repeat," in text
