@@ -104,9 +104,9 @@ prop_blade_count:
   unit: "1 (blades per propeller)"
   source: "two-blade 2-inch propellers; the blade-pass harmonic is blades x the rotor frequency; docs/physics.md \"Vibration\""
 imu_vibration_enabled:
-  value: false
+  value: true
   unit: "true/false"
-  source: "off until the ground station's estimator is shown to hold its accuracy under it (issue 11); sitl --vibration / --no-vibration override it"
+  source: "a flying multirotor's accelerometer carries its rotors' vibration; sitl --vibration / --no-vibration override it; docs/physics.md \"Vibration\""
 imu_vib_imbalance_at_hover_m_s2:
   value: 0.57
   unit: "m/s^2 (per rotor, amplitude of the once-per-revolution in-plane acceleration at hover rotor speed; grows with rotor speed squared)"

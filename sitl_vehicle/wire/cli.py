@@ -146,7 +146,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", help="vehicle parameter YAML (default: the packaged vehicle_params.yaml)")
     p.add_argument("--vibration", action=argparse.BooleanOptionalAction, default=None,
                    help="rotor vibration in the accelerometer on (--vibration) or off (--no-vibration); "
-                        "default: the parameter file's imu_vibration_enabled (off in the packaged file)")
+                        "default: the parameter file's imu_vibration_enabled (on in the packaged file)")
     p.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT of the local NED origin "
                    f"(default {DEFAULT_HOME}, as PX4 SITL)")
     p.add_argument("--parent-pid", type=int, metavar="PID", help="stop, as on SIGTERM, once process PID has "

@@ -162,9 +162,10 @@ def test_hover_accelerometer_rms_is_the_configured_level():
 
 
 def test_off_is_todays_accelerometer_and_on_leaves_the_imu_noise_alone():
-    base = load_params()
-    assert base.imu_vibration_enabled is False                 # the packaged default, for now
-    off = load_params(overrides={"imu_vib_imbalance_at_hover_m_s2": 3.0, "imu_vib_broadband_density_m_s2_rthz": 1.0})
+    assert load_params().imu_vibration_enabled is True          # the packaged default
+    base = load_params(overrides={"imu_vibration_enabled": False})
+    off = load_params(overrides={"imu_vibration_enabled": False, "imu_vib_imbalance_at_hover_m_s2": 3.0,
+                                 "imu_vib_broadband_density_m_s2_rthz": 1.0})
     a_base = hover(base, 2.0)[2]
     a_off = hover(off, 2.0)[2]
     assert np.array_equal(a_base, a_off)                        # the amplitudes do nothing while switched off
@@ -185,8 +186,8 @@ def test_switch_in_the_parameter_file_and_on_the_command_line(tmp_path):
     p = load_params(str(f))
     assert p.imu_vibration_enabled is True and p.prop_blade_count == 3
     parser = build_parser()
-    assert vehicle_params(parser.parse_args([])).imu_vibration_enabled is False
-    assert vehicle_params(parser.parse_args(["--vibration"])).imu_vibration_enabled is True
+    assert vehicle_params(parser.parse_args([])).imu_vibration_enabled is True
+    assert vehicle_params(parser.parse_args(["--no-vibration"])).imu_vibration_enabled is False
     assert vehicle_params(parser.parse_args(["--params", str(f), "--no-vibration"])).imu_vibration_enabled is False
     assert vehicle_params(parser.parse_args(["--params", str(f)])).imu_vibration_enabled is True
 
