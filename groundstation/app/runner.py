@@ -419,6 +419,7 @@ class FlightRunner:
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
                                   response_lag=dict(self.timing.as_dict(), velocity_slope=self.velocity_check.slope(),
+                                                    velocity_disagreement_m_s=self.velocity_check.disagreement(),
                                                     velocity_source="vehicle" if self.velocity_check.agrees()
                                                     else "position derivative"),
                                   warnings=tuple(self.warnings))

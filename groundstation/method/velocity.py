@@ -6,10 +6,11 @@ second is the mean velocity to within a few per cent). PX4 SIH's estimator repor
 whose horizontal part is more than twice what its position's change shows (docs/autopilot.md
 "Real autopilots"): damping on it fights motions the vehicle does not make.
 :class:`VelocityCheck` measures the agreement in flight, as the least-squares slope of the
-position's change over :data:`WINDOW_S` against the reported velocity's mean over the same
-window (1 when they agree); :class:`PositionVelocity` is the position's derivative through a
+position's change over :data:`WINDOW_S` against the reported velocity's integral over the same
+window (1 when they agree), and as the rms of their difference (a velocity that wanders against
+the position at the right scale); :class:`PositionVelocity` is the position's derivative through a
 first-order low-pass (:data:`DERIVATIVE_CUTOFF_HZ`), the velocity the controller uses instead
-where the slope is outside :data:`AGREEMENT`.
+where the slope is outside :data:`AGREEMENT` or the difference above :data:`MAX_DISAGREEMENT_M_S`.
 
 Pure: no I/O, no clock. NED, m and m/s; times in vehicle ms.
 """
@@ -31,6 +32,13 @@ far outside :data:`AGREEMENT` after that, and the take-off must not be flown on 
 for longer (with 20 windows the verdict came 10 s into a 12 s take-off)."""
 MIN_SPEED_RMS_M_S = 0.02
 """Below this rms of the mean velocity the vehicle has not moved enough to tell."""
+MAX_DISAGREEMENT_M_S = 0.03
+"""Largest rms of (the position's change per window minus the velocity's integral over it) / the
+window, m/s, that counts as agreement. A velocity off by dv moves a PD-controlled vehicle by
+(kd / kp) dv at rest, 1 s x dv with the default gains (kp = kd = 4): 0.03 m/s is 3 cm, the
+tracking asked of the real autopilots. Measured: windback's SITL 0.001 m/s (0.005 with vibration),
+ArduPilot SITL 0.018, PX4 SIH 0.06-0.07 after 6 windows and 0.15-0.23 over a flight, whose
+velocity wanders against its position even where the slope is 0.9."""
 DERIVATIVE_CUTOFF_HZ = 3.0
 """Cut-off of the position's derivative, Hz: above the position loop's 0.3 Hz, below the 10 Hz
 where a millimetre of position noise becomes centimetres per second."""
@@ -41,28 +49,34 @@ class VelocityCheck:
 
     def __init__(self):
         self._start: tuple[int, np.ndarray] | None = None
-        self._vel_sum = np.zeros(2)
-        self._n = 0
+        self._last: tuple[int, np.ndarray] | None = None  # the previous sample's time and velocity
+        self._vel_int = np.zeros(2)  # the velocity's integral over the open window (trapezoid), m
         self._dp: list[np.ndarray] = []
         self._vt: list[np.ndarray] = []
+        self._span: list[float] = []
         self._slope: float | None = None  # recomputed when a window closes, not every tick
+        self._disagreement: float | None = None
 
     def add(self, time_ms: int, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float]) -> None:
         p = np.asarray(pos_ned_m[:2], dtype=float)
+        v = np.asarray(vel_ned_m_s[:2], dtype=float)
         if self._start is None:
             self._start = (time_ms, p)
+            self._last = (time_ms, v)
             return
-        self._vel_sum += np.asarray(vel_ned_m_s[:2], dtype=float)
-        self._n += 1
+        t_prev, v_prev = self._last
+        self._vel_int += 0.5 * (v + v_prev) * (time_ms - t_prev) / 1000.0
+        self._last = (time_ms, v)
         t0, p0 = self._start
         span_s = (time_ms - t0) / 1000.0
         if span_s >= WINDOW_S:
             self._dp.append(p - p0)
-            self._vt.append(self._vel_sum / self._n * span_s)
+            self._vt.append(self._vel_int.copy())
+            self._span.append(span_s)
             self._slope = self._fit()
+            self._disagreement = self._rms_disagreement()
             self._start = (time_ms, p)
-            self._vel_sum = np.zeros(2)
-            self._n = 0
+            self._vel_int = np.zeros(2)
 
     def slope(self) -> float | None:
         """Least-squares slope of the position's change on the velocity's, or None (too little)."""
@@ -77,9 +91,23 @@ class VelocityCheck:
             return None
         return float(dp @ vt / (vt @ vt))
 
+    def disagreement(self) -> float | None:
+        """Rms of the position's change minus the velocity's integral, per window and second,
+        m/s, or None (fewer than :data:`MIN_WINDOWS` windows)."""
+        return self._disagreement
+
+    def _rms_disagreement(self) -> float | None:
+        if len(self._dp) < MIN_WINDOWS:
+            return None
+        r = (np.array(self._dp) - np.array(self._vt)) / np.array(self._span)[:, None]
+        return float(np.sqrt(np.mean(r * r)))
+
     def agrees(self) -> bool:
-        """True unless the slope is known and outside :data:`AGREEMENT`."""
-        k = self.slope()
+        """True unless the slope is known and outside :data:`AGREEMENT`, or the disagreement is
+        known and above :data:`MAX_DISAGREEMENT_M_S`."""
+        k, d = self.slope(), self.disagreement()
+        if d is not None and d > MAX_DISAGREEMENT_M_S:
+            return False
         return k is None or AGREEMENT[0] <= k <= AGREEMENT[1]
 
 
@@ -105,4 +133,4 @@ class PositionVelocity:
         return self._vel.copy()
 
 
-__all__ = ["VelocityCheck", "PositionVelocity", "AGREEMENT", "WINDOW_S"]
+__all__ = ["VelocityCheck", "PositionVelocity", "AGREEMENT", "WINDOW_S", "MIN_WINDOWS", "MAX_DISAGREEMENT_M_S"]

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.method.velocity import MIN_WINDOWS, WINDOW_S, PositionVelocity, VelocityCheck
+from groundstation.method.velocity import MAX_DISAGREEMENT_M_S, MIN_WINDOWS, WINDOW_S, PositionVelocity, VelocityCheck
 
 
 def fly(check, velocity_scale, seconds=20.0, noise=0.0, seed=1):
@@ -52,3 +52,22 @@ def test_the_position_derivative_follows_a_constant_velocity():
     for k in range(200):
         v = pv.update(20 * k, (0.5 * 0.02 * k, 0.0, -1.0), (1.0, 0.0, 0.0))  # starts from a wrong 1.0 m/s
     assert v == pytest.approx([0.5, 0.0, 0.0], abs=1e-6)
+
+
+def test_a_velocity_that_wanders_against_the_position_at_the_right_scale_is_refused():
+    # PX4 SIH's kind: the slope near 1 but an offset that drifts slowly (0.1 m/s, 0.07 Hz):
+    # damping on it moves the vehicle by kd/kp x 0.1 m/s = 10 cm
+    check = VelocityCheck()
+    for k in range(1000):
+        t = 0.02 * k
+        w = 2 * math.pi * 0.2
+        e = 0.3 / w * math.sin(w * t)
+        v = 0.3 * math.cos(w * t) + 0.1 * math.sin(2 * math.pi * 0.07 * t)
+        check.add(20 * k, (0.0, e, -1.0), (0.0, v, 0.0))
+    assert 0.8 < check.slope() < 1.25
+    assert check.disagreement() > MAX_DISAGREEMENT_M_S and not check.agrees()
+    # the same motion with a velocity that agrees: the trapezoid integral matches the position's
+    # change to the swing's curvature, far below the limit
+    good = VelocityCheck()
+    fly(good, 1.0)
+    assert good.disagreement() < 0.1 * MAX_DISAGREEMENT_M_S and good.agrees()

@@ -123,7 +123,8 @@ def test_hover_with_an_injected_accel_bias_leaves_no_velocity_offset(simulator_p
     (k1/k3 = 0.077 s^2) the window mean over 10 s spreads by about 0.06 mm/s; the bound 0.5 mm/s
     is 8 of those and 20 times below the 11 mm/s offset of the second-order filter."""
     params = load_params(overrides={"imu_accel_bias_random_walk_m_s3_rthz": 0.0,
-                                    "imu_accel_bias_correlation_time_s": 1e12})
+                                    "imu_accel_bias_correlation_time_s": 1e12,
+                                    "imu_vibration_enabled": False})  # the bound is the sensor noise's
     imus, estimators = simulator_parts("Imu"), simulator_parts("OnboardEstimator")
     sim = Simulator(params, load_world("still", seed=3), seed=3)
     (imu,), (est,) = imus, estimators

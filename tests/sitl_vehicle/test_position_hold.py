@@ -15,7 +15,9 @@ from sitl_vehicle.simulator import Simulator
 
 from offboard import altitude_hold_thrust, arm_in_offboard
 
-PARAMS = load_params()
+# the bounds below come from the sensors' own noise; the rotors' vibration has its own tests
+# (test_vibration.py)
+PARAMS = load_params(overrides={"imu_vibration_enabled": False})
 GAINS = OnboardGains.from_motor_time_constant(PARAMS.motor_time_constant_s)
 
 

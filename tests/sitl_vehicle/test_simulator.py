@@ -16,7 +16,9 @@ from sitl_vehicle.wire.params_protocol import ParamTable
 from offboard import altitude_hold_thrust
 
 LEVEL = (1.0, 0.0, 0.0, 0.0)
-PARAMS = load_params()
+# the bounds below come from the sensors' own noise; the rotors' vibration has its own tests
+# (test_vibration.py)
+PARAMS = load_params(overrides={"imu_vibration_enabled": False})
 HOVER = PARAMS.weight_n / PARAMS.max_thrust_total_n     # m g / T_max = 0.3284
 
 
