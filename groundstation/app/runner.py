@@ -147,7 +147,7 @@ class FlightRunner:
         self.spin_up_s = spin_up_s
         self.clock = VehicleClock(session, telemetry, period_ms=int(round(TICK_S * 1000.0)),
                                   link_timeout_s=self.ready_timeout_s,
-                                  kick=self.sender.resend, kick_after_s=max(0.05, mission.safety.link_timeout_s / 2))
+                                  kick=self._kick, kick_after_s=max(0.05, mission.safety.link_timeout_s / 2))
         self.files = rundir.RunRecorder(run_dir, world)
         self.publisher = StatusPublisher(mission, session, telemetry, profile, run_dir, display)
         self.times = rundir.TickTimes()
@@ -232,6 +232,13 @@ class FlightRunner:
         self.clock.mark_sent()
         self.timing.uplink.sent(time_ms, self.sender.last_thrust_norm)
         self.estimate.advance_motor(self.sender.applied_thrust_n, self.timing.uplink.extra_ticks)
+
+    def _kick(self) -> None:
+        """Telemetry is late: resend the last setpoint, stamped with the newest tick we hold. If that
+        tick's setpoint was never sent (the loop was interrupted between the tick and its setpoint),
+        the new stamp lets a lockstep vehicle run on; if it was, the stamp repeats and the vehicle,
+        merely slow, is not run a tick ahead of us (docs/wire.md "Clock and lockstep")."""
+        self.sender.resend(self.clock.last_tick_ms)
 
     def level_q(self) -> np.ndarray:
         """Level attitude at the held yaw."""

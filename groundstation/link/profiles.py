@@ -266,9 +266,12 @@ class AttitudeSetpointSender:
         self._last_time_ms = time_boot_ms
         return thrust_norm
 
-    def resend(self) -> None:
-        """Send the last setpoint again (keeps a stream alive, nudges a lockstep vehicle)."""
-        self.send(self.last_q_wxyz, self.last_thrust_n, self._last_time_ms)
+    def resend(self, time_boot_ms: int | None = None) -> None:
+        """Send the last setpoint again (keeps a stream alive, nudges a lockstep vehicle), stamped
+        ``time_boot_ms`` (default: its own stamp). A lockstep vehicle advances on a setpoint with
+        a new stamp and not on one with the stamp it has already run (docs/wire.md)."""
+        self.send(self.last_q_wxyz, self.last_thrust_n,
+                  self._last_time_ms if time_boot_ms is None else time_boot_ms)
 
     @property
     def applied_thrust_n(self) -> float:

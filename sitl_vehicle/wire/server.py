@@ -148,6 +148,7 @@ class VehicleServer:
                 self.endpoints.append(Endpoint(role, link, st.StreamSchedule(role), WallTimer(1.0 / hz, now)))
         self.radio = radio if radio is not None and radio.active else None
         self._vehicle_clock_started = False     # lockstep + radio: the first API setpoint has arrived
+        self._credited_stamp_ms: int | None = None  # time_boot_ms of the last setpoint that advanced lockstep
         if self.radio is not None:
             for index, ep in enumerate(self.endpoints):
                 ep.radio = RadioSide(RadioChannel(self.radio, seed, index, UPLINK),
@@ -349,6 +350,20 @@ class VehicleServer:
         wall clock let a message in."""
         return self.radio is not None and self.lockstep and self._vehicle_clock_started
 
+    def _credit_setpoint(self, msg: Any) -> bool:
+        """Whether this API setpoint advances a lockstep vehicle: not when it carries the same
+        non-zero ``time_boot_ms`` as the last one that did. A ground station resends its last
+        setpoint when telemetry is late on the wall clock (``VehicleClock``'s kick); on a loaded
+        machine the vehicle is merely slow, and advancing on the resend too would run it a tick
+        ahead of the ground station and break the flight's determinism. A client that stamps
+        every setpoint 0 advances on each, as before."""
+        stamp = int(msg.time_boot_ms)
+        if stamp != 0 and stamp == self._credited_stamp_ms:
+            self.tally.ignored["SET_ATTITUDE_TARGET resent (lockstep: no advance)"] += 1
+            return False
+        self._credited_stamp_ms = stamp
+        return True
+
     def _is_setpoint_input(self, ep: Endpoint, msg: Any) -> bool:
         """A SET_ATTITUDE_TARGET for us: what advances a lockstep vehicle (valid or not)."""
         return (msg.get_msgId() == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
@@ -361,7 +376,8 @@ class VehicleServer:
         r = ep.radio
         for addr, msgs, good in ep.link.receive_datagrams():
             kind = msgs[0].get_msgId() if msgs else -1
-            credit = self.lockstep and ep.role == "api" and any(self._is_setpoint_input(ep, m) for m in msgs)
+            credit = (self.lockstep and ep.role == "api"
+                      and any(self._is_setpoint_input(ep, m) and self._credit_setpoint(m) for m in msgs))
             if credit:
                 self._vehicle_clock_started = True
             vehicle_clock = self._on_vehicle_clock(kind)
@@ -533,7 +549,7 @@ class VehicleServer:
             self._reject("setpoint_invalid", exc.reason + ", keeping last valid")
         except ValueError as exc:   # the simulator's own validation
             self._reject("setpoint_invalid", f"setpoint rejected: {exc}, keeping last valid")
-        if self.lockstep and ep.role == "api" and self.radio is None:
+        if self.lockstep and ep.role == "api" and self.radio is None and self._credit_setpoint(msg):
             self.advance(LOCKSTEP_STEPS_PER_SETPOINT)   # with a radio link the arrival runs the vehicle
 
     # == commands ================================================================================

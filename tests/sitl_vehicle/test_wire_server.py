@@ -175,6 +175,24 @@ def test_lockstep_advances_ten_steps_per_setpoint_and_ends_the_bundle_with_posit
             assert names[-1] == "LOCAL_POSITION_NED"
 
 
+def test_lockstep_a_resent_setpoint_does_not_advance_again(rig):
+    # the ground station resends its last setpoint (same time_boot_ms) when telemetry is late on
+    # the wall clock; the vehicle must not run a tick ahead of it for that
+    c = rig.api_client
+    stamped = lambda ms, thrust=0.3: c.mav.set_attitude_target_encode(ms, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, thrust)
+    rig.to_api(stamped(20))
+    assert rig.sim.steps == 10
+    out = rig.to_api(stamped(20))
+    assert rig.sim.steps == 10 and not of_type(out, "LOCAL_POSITION_NED")
+    assert rig.server.tally.ignored["SET_ATTITUDE_TARGET resent (lockstep: no advance)"] == 1
+    rig.to_api(stamped(40))
+    assert rig.sim.steps == 20
+    # a client that stamps every setpoint 0 advances on each, as before
+    rig.to_api(sat(c))
+    rig.to_api(sat(c))
+    assert rig.sim.steps == 40
+
+
 def test_nan_setpoint_is_rejected_keeps_the_last_valid_and_still_advances(rig):
     rig.to_api(sat(rig.api_client, thrust=0.4))
     out = rig.to_api(sat(rig.api_client, q=(math.nan, 0, 0, 0)))
