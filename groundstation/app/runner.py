@@ -318,8 +318,9 @@ class FlightRunner:
             return
         self.control(s, t, ref, ref.phase)
 
-    def _return_force(self, s: TickSample, t: float, fd_est: np.ndarray, fd_raw: np.ndarray):
-        """The return mode's force for this tick (the mode starts at the return's first tick)."""
+    def _return_force(self, s: TickSample, t: float, fd_est: np.ndarray, fd_raw: np.ndarray, vel):
+        """The return mode's force for this tick (the mode starts at the return's first tick), at
+        the velocity the tick flies on (the map's speed correction needs the vehicle's true speed)."""
         if self.return_mode is None:
             m = self.mission
             mp = m.map
@@ -329,7 +330,7 @@ class FlightRunner:
                 residual_cutoff_hz=m.estimator.residual_cutoff_hz, tick_s=TICK_S, mass_kg=m.vehicle.mass_kg,
                 rotor_drag_1_s=m.vehicle.rotor_drag_1_s or 0.0, fd_est_ned_n=fd_est, observer=self.estimate.observer))
         try:
-            return self.return_mode.force(ReturnTick(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, fd_raw, s.true_fd_ned_n,
+            return self.return_mode.force(ReturnTick(t, s.pos_ned_m, vel, fd_est, fd_raw, s.true_fd_ned_n,
                                                      self.estimate.observer_input))
         except ReturnModeError as exc:
             raise Abort(str(exc)) from None
@@ -344,7 +345,7 @@ class FlightRunner:
         if not self.estimate.airborne:
             fd_used = None
         elif phase == "return" and flying:
-            answer = self._return_force(s, t, fd_est, fd_raw)
+            answer = self._return_force(s, t, fd_est, fd_raw, vel)
             fd_used, fd_ff = answer.subtract_ned_n, answer.fed_forward_ned_n
         else:
             fd_used = fd_est
@@ -354,7 +355,7 @@ class FlightRunner:
             self.timing.leads.add(cmd.q_wxyz, s.q_wxyz)
 
         if phase == "outbound" and flying:
-            self.files.record(t, s.pos_ned_m, s.vel_ned_m_s, fd_est, tau_filt)
+            self.files.record(t, s.pos_ned_m, vel, fd_est, tau_filt)
         elif phase == "hold":
             self.files.complete_map()
 
