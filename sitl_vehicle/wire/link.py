@@ -1,8 +1,11 @@
 """One MAVLink 2 endpoint over UDP: framing, optional signing, the peer it answers, an outbox.
 
 The vehicle has two of these (the API link and the GCS link). A link sends from its own
-socket; whoever writes to that socket becomes the peer it answers (like PX4, which learns
-the partner address from incoming traffic). Outgoing frames are collected in an outbox and
+socket; whoever writes a valid message to that socket becomes the peer it answers (like PX4,
+which learns the partner address from incoming traffic), with two guards against a rogue or
+broken sender (docs/wire.md "Who the link answers"): a ``udpout`` link keeps sending to its
+configured address whoever else it answers, and a learned peer is not replaced while it has
+been heard from within PEER_HOLD_S. Outgoing frames are collected in an outbox and
 sent as few datagrams as possible (PX4 also packs several messages into one UDP datagram);
 the order of frames is kept, and frames queued with ``last=True`` (LOCAL_POSITION_NED, the
 end of a tick for the ground station) go after all others of the same flush.
@@ -34,6 +37,11 @@ SIGNING_EPOCH_UNIX_S = 1420070400
 
 #: Datagrams read per ``receive`` call at most: a flooding sender cannot starve the steps.
 RECEIVE_BATCH_DATAGRAMS = 256
+
+#: A learned peer that has sent a valid message within this many wall seconds keeps the link: another
+#: sender's traffic does not redirect it (PX4 waits 3 s before it takes a partner that is not on
+#: localhost; a ground station sends HEARTBEAT at 1 Hz, so a live one is never silent this long).
+PEER_HOLD_S = 3.0
 
 #: Messages accepted unsigned when signing is on: they carry no command and no setpoint.
 UNSIGNED_ALLOWED_MSG_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_RADIO_STATUS})
@@ -112,7 +120,8 @@ class Link:
     """
 
     def __init__(self, name: str, url: LinkUrl, system_id: int = 1, component_id: int = 1,
-                 signing_key: bytes | None = None, link_id: int = 0) -> None:
+                 signing_key: bytes | None = None, link_id: int = 0,
+                 now: Callable[[], float] = time.monotonic) -> None:
         self.name = name
         self.url = url
         self.system_id = system_id
@@ -120,12 +129,17 @@ class Link:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
+        self.now = now
+        #: Where a ``udpout`` link always sends (None for ``udpin``): the configured address.
+        self.home: tuple[str, int] | None = None
         if url.mode == "udpin":
             self.sock.bind((url.host, url.port))
-            self.peer: tuple[str, int] | None = None
         else:
             self.sock.bind(("0.0.0.0" if url.host not in ("127.0.0.1", "localhost") else "127.0.0.1", 0))
-            self.peer = (socket.gethostbyname(url.host), url.port)
+            self.home = (socket.gethostbyname(url.host), url.port)
+        #: The address answered: the configured one until a sender of a valid message is learned.
+        self.peer: tuple[str, int] | None = self.home
+        self._peer_heard_s = -float("inf")
         self.sock.setblocking(False)
         self.mav = mavlink.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
@@ -147,6 +161,8 @@ class Link:
         self.rx_messages = 0
         self.rx_bad = 0              # garbage, bad CRC, truncated frames
         self.rx_signature_rejected = 0
+        self.rx_unknown_ids = 0      # frames of ids the dialect lacks (their CRC cannot be checked)
+        self.peer_refused = 0        # valid datagrams from another sender while the peer was live
         self.tx_messages = 0
         self.tx_datagrams = 0
         self.tx_errors = 0
@@ -181,8 +197,34 @@ class Link:
         for addr, msgs, good in self.receive_datagrams():
             out.extend(msgs)
             if good:
-                self.peer = addr
+                self.learn_peer(addr)
         return out
+
+    def learn_peer(self, addr: tuple[str, int]) -> bool:
+        """``addr`` sent a valid message: make it the peer unless another learned peer is live.
+
+        The configured (``udpout``) address always takes the link back at once; any other sender
+        takes it only when the current peer is the configured address that never wrote, or has
+        been silent for PEER_HOLD_S. Returns whether ``addr`` is the peer now.
+        """
+        now = self.now()
+        if addr == self.peer:
+            self._peer_heard_s = now
+            return True
+        if addr != self.home and now - self._peer_heard_s < PEER_HOLD_S:
+            self.peer_refused += 1
+            return False
+        self.peer = addr
+        self._peer_heard_s = now
+        return True
+
+    def destinations(self) -> list[tuple[str, int]]:
+        """Where outgoing datagrams go: the peer and, if it is another address, the configured one."""
+        if self.peer is None:
+            return [] if self.home is None else [self.home]
+        if self.home is None or self.home == self.peer:
+            return [self.peer]
+        return [self.peer, self.home]
 
     def receive_datagrams(self) -> list[tuple[tuple[str, int], list[mavlink.MAVLink_message], bool]]:
         """Read every pending datagram (at most RECEIVE_BATCH_DATAGRAMS): one ``(sender, messages,
@@ -229,6 +271,14 @@ class Link:
                 if m.get_type() == "BAD_DATA":
                     if getattr(m, "reason", "") != "Invalid signature":
                         self.rx_bad += 1
+                    continue
+                if isinstance(m, mavlink.MAVLink_unknown):
+                    # pymavlink returns an unknown id without checking its CRC (it lacks the
+                    # CRC_EXTRA): two random bytes after a start byte make one, so it is not
+                    # evidence of a peer (a burst of garbage used to steal the telemetry)
+                    self.rx_unknown_ids += 1
+                    self.rx_messages += 1
+                    out.append(m)
                     continue
                 good = good or not self.signed or m.get_signed()
                 self.rx_messages += 1
@@ -286,8 +336,7 @@ class Link:
 
     def transmit(self, datagram: bytes) -> None:
         """Send one datagram to the peer now, past the outbox (through ``outgoing`` if set)."""
-        if self.peer is not None:
-            self._sendto(datagram)
+        self._sendto(datagram)
 
     def flush(self) -> None:
         """Send the queued frames to the peer, packed into datagrams of at most
@@ -297,7 +346,7 @@ class Link:
         frames = self._frames + self._tail if self._tail else self._frames
         self._frames = []
         self._tail = []
-        if self.peer is None:
+        if self.peer is None and self.home is None:
             return
         chunk: list[bytes] = []
         size = 0
@@ -311,10 +360,11 @@ class Link:
             self._sendto(b"".join(chunk))
 
     def _sendto(self, data: bytes) -> None:
-        if self.outgoing is not None:
-            self.outgoing(data, self.peer)
-            return
-        self.send_datagram(data, self.peer)
+        for dest in self.destinations():
+            if self.outgoing is not None:
+                self.outgoing(data, dest)
+            else:
+                self.send_datagram(data, dest)
 
     def send_datagram(self, data: bytes, peer: tuple[str, int]) -> None:
         """Put one datagram on the socket (the radio link calls this when it delivers one)."""

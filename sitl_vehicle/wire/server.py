@@ -395,7 +395,7 @@ class VehicleServer:
     def _deliver_up(self, ep: Endpoint, item: tuple) -> None:
         addr, msgs, good = item
         if good:
-            ep.link.peer = addr
+            ep.link.learn_peer(addr)
         for msg in msgs:
             self.dispatch(ep, msg)
 

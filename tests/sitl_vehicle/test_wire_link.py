@@ -164,3 +164,43 @@ def test_one_receive_call_reads_a_bounded_batch(client):
     rest = _wait_messages(link, 10)
     assert len(first) == RECEIVE_BATCH_DATAGRAMS and len(rest) == 10
     link.close()
+
+
+def test_frames_of_unknown_ids_are_returned_but_do_not_make_their_sender_the_peer(client):
+    home = Client()
+    link = _link_to(home)
+    unknown = bytes((0xFD, 4, 0, 0, 7, 42, 1, 0xFF, 0x0F, 0)) + b"\x01\x02\x03\x04" + b"\xaa\xbb"   # id 4095
+    client.send_raw(unknown, link.local_address)
+    msgs = _wait_messages(link, 1)
+    assert [type(m) for m in msgs] == [mavlink.MAVLink_unknown]
+    assert link.rx_unknown_ids == 1
+    assert link.peer == ("127.0.0.1", home.port)
+    home.close()
+    link.close()
+
+
+def test_a_live_peer_keeps_the_link_and_the_configured_address_always_receives(client):
+    now = [100.0]
+    home = Client()
+    link = Link("api", LinkUrl("udpout", "127.0.0.1", home.port), now=lambda: now[0])
+    hb = client.mav.heartbeat_encode(6, 8, 0, 0, 4)
+    client.send(hb, link.local_address)             # a writer on another port: learned
+    assert _wait_messages(link, 1)
+    assert link.peer == ("127.0.0.1", client.port)
+    rogue = Client()
+    rogue.send(rogue.mav.heartbeat_encode(6, 8, 0, 0, 4), link.local_address)
+    assert _wait_messages(link, 1)
+    assert link.peer == ("127.0.0.1", client.port) and link.peer_refused == 1
+    link.send(link.mav.statustext_encode(6, b"both"))
+    link.flush()
+    assert [m.get_type() for m in client.read()] == ["STATUSTEXT"]
+    assert [m.get_type() for m in home.read()] == ["STATUSTEXT"]     # the configured port, always
+    assert rogue.read() == []
+    from sitl_vehicle.wire.link import PEER_HOLD_S
+    now[0] += PEER_HOLD_S                                 # the learned peer fell silent
+    rogue.send(rogue.mav.heartbeat_encode(6, 8, 0, 0, 4), link.local_address)
+    assert _wait_messages(link, 1)
+    assert link.peer == ("127.0.0.1", rogue.port)
+    rogue.close()
+    home.close()
+    link.close()
