@@ -261,6 +261,11 @@ class Record:
 
 
 # -- reading -------------------------------------------------------------------------------------
+MAX_YAML_BYTES = 1 << 20
+"""Largest YAML file read (1 MiB). The packaged worlds and missions are under 3 kB; parsing a
+file of tens of megabytes takes PyYAML minutes, so a wrong file is refused at once instead."""
+
+
 def read_yaml(path: str | os.PathLike, error: type[SchemaError] = SchemaError, *, key: str | None = None,
               what: str = "YAML file", loader: type = yaml.SafeLoader) -> Any:
     """Parse the YAML file ``path`` with ``loader``.
@@ -270,6 +275,12 @@ def read_yaml(path: str | os.PathLike, error: type[SchemaError] = SchemaError, *
     in the message for a directory.
     """
     path_s = str(path)
+    try:
+        size = os.stat(path).st_size
+    except OSError:
+        size = 0   # the read below names the problem
+    if size > MAX_YAML_BYTES:
+        raise error(path_s, key, f"is {size} bytes, more than the {MAX_YAML_BYTES} a {what} may have")
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:

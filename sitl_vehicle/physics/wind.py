@@ -625,6 +625,19 @@ def _direction(ck: Checker, value: Any, key: str) -> Vec3:
     return v
 
 
+#: The ground plane of the dynamics (NED z = 0, ``physics.dynamics``): a jet's exit may sit on it
+#: (a fan outlet in the floor, ``complex.yaml``), not below it.
+GROUND_DOWN_M = 0.0
+
+
+def _exit_center(ck: Checker, value: Any, key: str) -> Vec3:
+    v = Triple()(ck, value, key)
+    if v[2] > GROUND_DOWN_M:
+        raise ck.fail(key, f"down = {v[2]:g} m is inside the ground (the ground is at down = {GROUND_DOWN_M:g} m; "
+                           "an exit must be at or above it)")
+    return v
+
+
 def _blocked_sector(ck: Checker, value: Any, key: str) -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ck.fail(key, f"must be [from_deg, to_deg], got {value!r}")
@@ -638,7 +651,7 @@ def _blocked_sector(ck: Checker, value: Any, key: str) -> tuple[float, float]:
 _COMPONENTS = {
     "uniform": _keys(UniformWind, "type", {"velocity_ned_m_s": Triple()}, {"time_profile": _time_profile}),
     "jet": _keys(RoundJet, "type", {
-        "exit_center_ned_m": Triple(),
+        "exit_center_ned_m": _exit_center,
         "direction_ned": _direction,
         "exit_diameter_m": Number(gt=0.0),
         "exit_speed_m_s": Number(gt=0.0),
@@ -684,6 +697,8 @@ def resolve_world_path(name_or_path: str) -> str:
 def parse_world(data: Any, file: str, name: str, seed: int = 0) -> World:
     """Validate a world mapping (already read from YAML) and build it; errors name file and key."""
     ck = Checker(file, WorldError)
+    if data is None:
+        raise ck.fail("<file>", "is empty, expected a mapping with air_density_kg_m3 and wind")
     if not isinstance(data, Mapping):
         raise ck.fail("<top level>", "must be a mapping with air_density_kg_m3 and wind")
     top = ck.fields(data, None, _WORLD, required=("air_density_kg_m3", "wind"), allowed=_WORLD_KEYS)
@@ -704,6 +719,8 @@ def load_world(name_or_path: str, seed: int = 0) -> World:
     the same seed reproduces the same turbulence. Raises WorldError(file, key, problem).
     """
     path = resolve_world_path(name_or_path)
+    if os.path.isdir(path):
+        raise WorldError(path, "<file>", "is a directory, expected a world YAML file")
     if not os.path.isfile(path):
         raise WorldError(path, "<file>", "no such world file (packaged worlds: " + ", ".join(world_names()) + ")")
     data = read_yaml(path, WorldError, key="<file>", what="world YAML file", loader=YamlLoader)
