@@ -3,7 +3,7 @@
     sitl [--world NAME|PATH] [--lockstep] [--seed N] [--api-url URL] [--gcs-url URL]
          [--signing-key-file F] [--spawn N,E[,D]] [--params FILE] [--[no-]vibration]
          [--home LAT,LON,ALT] [--link-loss P] [--link-delay-ms D] [--link-jitter-ms J]
-         [--parent-pid PID]
+         [--parent-pid PID] [--allow-other-senders]
 
 Exit codes: 0 stopped by SIGINT/SIGTERM (or its parent's exit, ``--parent-pid``); 2 bad input
 (the message names the file/option, the key and the problem).
@@ -151,6 +151,9 @@ def build_parser() -> argparse.ArgumentParser:
                    f"(default {DEFAULT_HOME}, as PX4 SITL)")
     p.add_argument("--parent-pid", type=int, metavar="PID", help="stop, as on SIGTERM, once process PID has "
                    "exited (gcs fly --sitl passes its own, so the vehicle never outlives it)")
+    p.add_argument("--allow-other-senders", action="store_true", help="while one system flies the vehicle in "
+                   "OFFBOARD, accept setpoints and commands from other system ids too, as PX4 does (default: "
+                   "refuse them with a STATUSTEXT)")
     radio = p.add_argument_group("radio link", "applied to every datagram, both ways, on both links; in "
                                  "lockstep the delay runs on the vehicle's clock (docs/wire.md \"Radio link\")")
     radio.add_argument("--link-loss", type=float, default=0.0, metavar="P",
@@ -231,7 +234,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"sitl: cannot open link: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     server = VehicleServer(sim, api, gcs, LocalProjection(home), lockstep=args.lockstep,
-                           radio=radio, seed=args.seed)
+                           radio=radio, seed=args.seed, allow_other_senders=args.allow_other_senders)
 
     wake_r, wake_w = socket.socketpair()
     wake_r.setblocking(False)

@@ -35,6 +35,10 @@ DATAGRAM_LIMIT_BYTES = 1400
 #: MAVLink 2 signing timestamps count 10 microseconds since 2015-01-01 00:00 UTC.
 SIGNING_EPOCH_UNIX_S = 1420070400
 
+#: How far behind our own signing timestamp a new stream's first timestamp may be (10 us units):
+#: one minute, as the MAVLink signing specification and pymavlink say. An older frame is a replay.
+SIGNING_NEW_STREAM_BEHIND = 60 * 100_000
+
 #: Datagrams read per ``receive`` call at most: a flooding sender cannot starve the steps.
 RECEIVE_BATCH_DATAGRAMS = 256
 
@@ -151,6 +155,10 @@ class Link:
             sg.sign_outgoing = True
             sg.timestamp = signing_timestamp_now()
             sg.allow_unsigned_callback = self._allow_unsigned
+            # pymavlink's own check stores a frame's timestamp before it checks the signature, so one
+            # forged frame with a far-future timestamp would make every later genuine frame of that
+            # stream "old" (a denial of service by anyone on the network): check the hash first
+            self.mav.check_signature = self._check_signature
         self._frames: list[bytes] = []
         self._tail: list[bytes] = []
         #: Where outgoing datagrams go instead of the socket, ``outgoing(datagram, peer)``: the
@@ -160,7 +168,11 @@ class Link:
         self.rx_datagrams = 0
         self.rx_messages = 0
         self.rx_bad = 0              # garbage, bad CRC, truncated frames
-        self.rx_signature_rejected = 0
+        self.rx_signature_rejected = 0   # the three below together
+        self.rx_unsigned_rejected = 0    # unsigned, of a type that must be signed
+        self.rx_bad_signature = 0        # signed with another key, or altered
+        self.rx_replayed = 0             # validly signed, timestamp not newer than its stream's last
+        self._sig_failed = False
         self.rx_unknown_ids = 0      # frames of ids the dialect lacks (their CRC cannot be checked)
         self.peer_refused = 0        # valid datagrams from another sender while the peer was live
         self.tx_messages = 0
@@ -180,10 +192,36 @@ class Link:
 
     # -- receive ---------------------------------------------------------------------------
     def _allow_unsigned(self, mav: object, msg_id: int) -> bool:
+        """pymavlink asks this for an unsigned frame, and for a signed one that failed the check."""
+        failed, self._sig_failed = self._sig_failed, False
         if msg_id in UNSIGNED_ALLOWED_MSG_IDS:
             return True
         self.rx_signature_rejected += 1
+        if not failed:
+            self.rx_unsigned_rejected += 1
         return False
+
+    def _check_signature(self, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+        """MAVLink 2 signature check (mavlink.io "Message signing"): the hash over the frame with the
+        key, then the timestamp against the stream's (link id, system, component) last one; a new
+        stream may start at most a minute behind our own timestamp. A stream's timestamp moves only
+        with a frame whose hash is right."""
+        sg = self.mav.signing
+        link_id = msgbuf[-13]
+        timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+        if hashlib.sha256(sg.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            self.rx_bad_signature += 1
+            self._sig_failed = True
+            return False
+        stream = (link_id, src_system, src_component)
+        last = sg.stream_timestamps.get(stream)
+        if (timestamp <= last) if last is not None else (timestamp + SIGNING_NEW_STREAM_BEHIND < sg.timestamp):
+            self.rx_replayed += 1
+            self._sig_failed = True
+            return False
+        sg.stream_timestamps[stream] = timestamp
+        sg.timestamp = max(sg.timestamp, timestamp)
+        return True
 
     def receive(self) -> list[mavlink.MAVLink_message]:
         """Read every pending datagram and return the valid messages in arrival order.

@@ -66,6 +66,16 @@ FTP_ERR_FILE_NOT_FOUND = 10
 # PX4 main modes (custom_mode main) the server needs to name.
 PX4_MAIN_OFFBOARD = 6
 
+#: What another system may still do while one flies the vehicle in OFFBOARD (``VehicleServer``'s
+#: ``allow_other_senders`` off): read. Setpoints, mode, arming, landing, parameter writes and stream
+#: rates (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM: the flying ground station's telemetry) are refused.
+READ_ONLY_COMMANDS = frozenset((M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_GET_MESSAGE_INTERVAL,
+                                M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, M.MAV_CMD_REQUEST_PROTOCOL_VERSION,
+                                M.MAV_CMD_GET_HOME_POSITION))
+CONTROL_MSG_IDS = frozenset((M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_COMMAND_LONG,
+                             M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_PARAM_SET,
+                             M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM))
+
 #: Lockstep with a radio link: the longest a setpoint lets the vehicle run while no new
 #: LOCAL_POSITION_NED gets through (s of vehicle time). Twice the default COM_OF_LOSS_T: a link
 #: that loses that much has long since tripped the offboard-loss failsafe.
@@ -127,13 +137,20 @@ class VehicleServer:
     now : monotonic wall clock (s), injectable for tests.
     radio : the radio link's loss and delay (None or a perfect link: datagrams go straight through).
     seed : seed of the radio link's random streams (the vehicle's ``--seed``).
+    allow_other_senders : while one system flies the vehicle in OFFBOARD, accept setpoints and
+        commands from other systems too (PX4's behaviour; ``sitl --allow-other-senders``). Off:
+        they are refused, counted and announced (docs/wire.md "A second sender").
     """
 
     def __init__(self, sim: Any, api: Link, gcs: Link | None, projection: LocalProjection,
                  lockstep: bool = False, now: Callable[[], float] = time.monotonic,
                  log: Callable[[str], None] | None = None, radio: RadioConfig | None = None,
-                 seed: int = 0) -> None:
+                 seed: int = 0, allow_other_senders: bool = False) -> None:
         self.sim = sim
+        self.allow_other_senders = allow_other_senders
+        #: The system whose DO_SET_MODE put the vehicle in OFFBOARD (None: nobody flies it offboard).
+        self.controller_sysid: int | None = None
+        self._sender_sysid: int | None = None    # source system of the message being handled
         self.lockstep = lockstep
         self.now = now
         self.log = log or (lambda text: print(text, file=sys.stderr, flush=True))
@@ -266,6 +283,10 @@ class VehicleServer:
             if msg_id not in self._handlers:
                 self.tally.ignored[msg.get_type()] += 1
                 return
+            if self._from_other_system(msg):
+                self._refuse_other_system(ep, msg)
+                return
+            self._sender_sysid = msg.get_srcSystem()
             handler = self._handlers[msg_id]
             if handler is not None:
                 handler(ep, msg)
@@ -273,6 +294,33 @@ class VehicleServer:
             self.tally.handler_errors += 1
             if self.tally.handler_errors <= 5:
                 self.log(f"sitl: error handling {msg.get_type()} on {ep.role} link: {exc!r}")
+
+    # == a second sender =========================================================================
+    def _from_other_system(self, msg: Any) -> bool:
+        """Whether ``msg`` is a setpoint or a command from another system than the one flying the
+        vehicle in OFFBOARD (and others are not allowed). The hold ends when the vehicle leaves
+        OFFBOARD (a failsafe, a landing, a disarm)."""
+        if self.controller_sysid is None or self.allow_other_senders:
+            return False
+        msg_id = msg.get_msgId()
+        if msg_id not in CONTROL_MSG_IDS or msg.get_srcSystem() == self.controller_sysid:
+            return False
+        if msg_id in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT) and msg.command in READ_ONLY_COMMANDS:
+            return False
+        if (self.sim.snapshot().custom_mode >> 16) & 0xFF != PX4_MAIN_OFFBOARD:
+            self.controller_sysid = None
+            return False
+        return True
+
+    def _refuse_other_system(self, ep: Endpoint, msg: Any) -> None:
+        src = msg.get_srcSystem()
+        what = "setpoint" if msg.get_msgId() == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET else msg.get_type()
+        self._reject("other_sender", f"{what} from system {src} refused: system {self.controller_sysid} "
+                                     "flies this vehicle in OFFBOARD")
+        if msg.get_msgId() in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
+            if msg.target_system in (0, ep.link.system_id):
+                ep.link.send(ep.link.mav.command_ack_encode(msg.command, M.MAV_RESULT_DENIED, 0, 0, src,
+                                                            msg.get_srcComponent()))
 
     # == simulation steps and streams ===========================================================
     def step(self) -> None:
@@ -368,7 +416,8 @@ class VehicleServer:
         """A SET_ATTITUDE_TARGET for us: what advances a lockstep vehicle (valid or not)."""
         return (msg.get_msgId() == M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET
                 and msg.target_system in (0, ep.link.system_id)
-                and msg.target_component in (0, ep.link.component_id))
+                and msg.target_component in (0, ep.link.component_id)
+                and not self._from_other_system(msg))
 
     def _radio_receive(self, ep: Endpoint) -> None:
         """Every datagram that arrived on one link meets its fate: lost, or held for its delay; a
@@ -609,6 +658,8 @@ class VehicleServer:
     def _set_mode(self, main: int, sub: int):
         out = self.sim.set_mode(main, sub)
         if out.accepted:
+            if main == PX4_MAIN_OFFBOARD:
+                self.controller_sysid = self._sender_sysid
             return M.MAV_RESULT_ACCEPTED, None, []
         if main == PX4_MAIN_OFFBOARD:   # can succeed once setpoints stream: retry later
             return M.MAV_RESULT_TEMPORARILY_REJECTED, out.reason, []
@@ -809,8 +860,10 @@ class VehicleServer:
         for link in links:
             if link.rx_bad:
                 rejected["bad_frames"] += link.rx_bad
-            if link.rx_signature_rejected:
-                rejected["unsigned_or_bad_signature"] += link.rx_signature_rejected
+            for kind, n in (("unsigned", link.rx_unsigned_rejected), ("bad_signature", link.rx_bad_signature),
+                            ("replayed", link.rx_replayed)):
+                if n:
+                    rejected[kind] += n
         if self.tally.handler_errors:
             rejected["handler_errors"] += self.tally.handler_errors
         ticks = self.tally.advances if self.lockstep else self.steps / LOCKSTEP_STEPS_PER_SETPOINT

@@ -266,7 +266,7 @@ def test_signed_vehicle_ignores_unsigned_setpoints(vehicle_factory, tmp_path):
     lpn = v.recv("LOCAL_POSITION_NED", 5.0)
     assert lpn is not None and lpn.time_boot_ms == 20 and lpn.get_signed()
     v.stop()
-    assert any("unsigned_or_bad_signature 1" in line for line in v.lines)
+    assert any("unsigned 1" in line for line in v.lines)
 
 
 def test_invalid_world_or_params_file_exits_2_naming_the_key(tmp_path):
