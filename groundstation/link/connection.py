@@ -24,6 +24,7 @@ writes the log.
 from __future__ import annotations
 
 import collections
+import hashlib
 import os
 import re
 import select
@@ -45,6 +46,9 @@ READ_CHUNK_BYTES = 4096
 
 SIGNING_EPOCH_UNIX_S = 1420070400
 """MAVLink 2 signing time stamps count 10 us units from 2015-01-01T00:00:00Z."""
+SIGNING_NEW_STREAM_BEHIND = 60 * 100_000
+"""How far behind our signing timestamp a new stream's first frame may be (10 us units): one
+minute, as the MAVLink signing specification says; an older one is a replay."""
 
 _TLOG_STAMP = struct.Struct(">Q")
 MAVLINK_IFLAG_SIGNED = mavlink2.MAVLINK_IFLAG_SIGNED
@@ -163,7 +167,9 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
 
 
 class Transport(Protocol):
-    """Bytes in, bytes out; never blocks except in ``wait_readable``."""
+    """Bytes in, bytes out; never blocks except in ``wait_readable``. A transport whose ``read``
+    returns one datagram at a time (UDP) says so with a true ``datagrams`` attribute: a frame
+    then never continues into the next read."""
 
     def read(self) -> bytes: ...
 
@@ -198,6 +204,7 @@ class PymavlinkTransport:
             raise LinkError(f"{url}: cannot open ({exc})") from None
         self.url = url
         self.spec = spec
+        self.datagrams = spec.kind in ("udpin", "udpout", "udp")
         self._fd = getattr(self._port, "fd", None)
 
     @property
@@ -235,6 +242,8 @@ class PymavlinkTransport:
 
 class LoopbackTransport:
     """One end of an in-process byte pipe (see ``loopback_pair``); datagram-like, for tests."""
+
+    datagrams = False  # a byte stream, as TCP; True: each write is one datagram, as UDP
 
     def __init__(self) -> None:
         self._inbox: collections.deque[bytes] = collections.deque()
@@ -277,6 +286,9 @@ class LinkStats:
     bad_data: int = 0  # frames that failed CRC, length or signature checks
     unsigned_received: int = 0  # accepted although unsigned (signing on, see Connection)
     signed_received: int = 0  # frames that carry a signature (checked only when we have a key)
+    unsigned_rejected: int = 0  # refused: unsigned while signing is on (in bad_data too)
+    bad_signature: int = 0  # refused: signed with another key or altered (in bad_data too)
+    replayed: int = 0  # refused: validly signed, timestamp not newer than its stream's last (in bad_data too)
 
     @property
     def loss_fraction(self) -> float:
@@ -397,13 +409,15 @@ class Connection:
         Write every received and sent message there (pymavlink tlog format).
     signing_key : bytes or None
         32-byte MAVLink 2 signing key. With a key, everything we send is signed; received
-        frames with a bad signature are dropped; unsigned received frames are accepted only if
-        ``accept_unsigned`` (counted in ``stats.unsigned_received``).
+        frames with a bad signature or a replayed timestamp are dropped (``stats.bad_signature``,
+        ``stats.replayed``); unsigned received frames are accepted only if ``accept_unsigned``
+        (counted in ``stats.unsigned_received``; else ``stats.unsigned_rejected``), except
+        RADIO_STATUS, which a telemetry radio injects unsigned.
     """
 
     def __init__(self, transport: Transport, *, source_system: int = GCS_SYSTEM_ID,
                  source_component: int = GCS_COMPONENT_ID, tlog_path: str | os.PathLike | None = None,
-                 signing_key: bytes | None = None, accept_unsigned: bool = True):
+                 signing_key: bytes | None = None, accept_unsigned: bool = False):
         self.transport = transport
         self.mav = mavlink2.MAVLink(_Writer(self), srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
@@ -436,11 +450,14 @@ class Connection:
         """
         out = []
         transport, mav = self.transport, self.mav
+        datagrams = getattr(transport, "datagrams", False)
         while True:
             data = transport.read()
             if not data:
                 break
             self.stats.bytes_received += len(data)
+            if datagrams and mav.buf_len():
+                self._drop_partial_frame()
             if self.decode_ids is not None and mav.buf_len() == 0:
                 data = self._receive_frames(data, out)
                 if not data:
@@ -450,6 +467,17 @@ class Connection:
                 for m in msgs:
                     self._accept(m, out)
         return out
+
+    def _drop_partial_frame(self) -> None:
+        """A datagram ended inside a frame: drop it (counted as bad data) so that it cannot swallow
+        the start of the next datagram, which holds whole frames of its own. Only a stream
+        transport (TCP, serial) continues a frame in the next read."""
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+        self.stats.bad_data += 1
 
     def _receive_frames(self, data: bytes, out: list) -> bytes:
         """Walk the whole frames at the start of ``data`` (a datagram); decode only the wanted ones.
@@ -533,8 +561,9 @@ class Connection:
         return self.transport.wait_readable(timeout_s)
 
     # -- signing -------------------------------------------------------------------------------
-    def setup_signing(self, key: bytes, *, accept_unsigned: bool = True, link_id: int = 0) -> None:
-        """Sign everything we send with ``key`` (32 bytes) and check received signatures."""
+    def setup_signing(self, key: bytes, *, accept_unsigned: bool = False, link_id: int = 0) -> None:
+        """Sign everything we send with ``key`` (32 bytes) and check received signatures (class
+        docstring for what is accepted)."""
         if len(key) != 32:
             raise LinkError(f"signing key must be 32 bytes, got {len(key)}")
         signing = self.mav.signing
@@ -542,13 +571,39 @@ class Connection:
         signing.sign_outgoing = True
         signing.link_id = link_id
         signing.timestamp = int(max(0.0, time.time() - SIGNING_EPOCH_UNIX_S) * 1e5)
-        if accept_unsigned:
-            def _allow(_mav, _msg_id) -> bool:
-                self.stats.unsigned_received += 1
+        stats = self.stats
+        failed = [False]  # the frame being decoded was signed and failed the check
+
+        def check_signature(msgbuf, src_system: int, src_component: int) -> bool:
+            # pymavlink 2.4.50 stores the timestamp before it checks the hash: one forged frame with
+            # a far-future timestamp would make every genuine frame of its stream "old"
+            link, timestamp = msgbuf[-13], int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+            if hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+                stats.bad_signature += 1
+                failed[0] = True
+                return False
+            stream = (link, src_system, src_component)
+            last = signing.stream_timestamps.get(stream)
+            if (timestamp <= last) if last is not None else (timestamp + SIGNING_NEW_STREAM_BEHIND < signing.timestamp):
+                stats.replayed += 1
+                failed[0] = True
+                return False
+            signing.stream_timestamps[stream] = timestamp
+            signing.timestamp = max(signing.timestamp, timestamp)
+            return True
+
+        def allow_unsigned(_mav, msg_id: int) -> bool:
+            was_signed, failed[0] = failed[0], False
+            if was_signed:
+                return False  # counted as a bad signature or a replay
+            if msg_id == mavlink2.MAVLINK_MSG_ID_RADIO_STATUS or accept_unsigned:
+                stats.unsigned_received += 1
                 return True
-            signing.allow_unsigned_callback = _allow
-        else:
-            signing.allow_unsigned_callback = None
+            stats.unsigned_rejected += 1
+            return False
+
+        self.mav.check_signature = check_signature
+        signing.allow_unsigned_callback = allow_unsigned
 
     @property
     def signing(self) -> bool:
@@ -592,7 +647,7 @@ class _Writer:
 
 
 def open_connection(url: str, *, tlog_path: str | os.PathLike | None = None, signing_key: bytes | None = None,
-                    accept_unsigned: bool = True) -> Connection:
+                    accept_unsigned: bool = False) -> Connection:
     """Open ``url`` (module docstring) as a MAVLink 2 connection with our ground-station ids."""
     transport = PymavlinkTransport(url)
     return Connection(transport, tlog_path=tlog_path, signing_key=signing_key, accept_unsigned=accept_unsigned)
