@@ -45,7 +45,7 @@ from groundstation.app.status_publisher import StatusPublisher
 from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.profiles import AttitudeSetpointSender, AutopilotProfile, SetpointError
 from groundstation.link.session import Session
-from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock
+from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
 from groundstation.method.frames import euler_to_quat, quat_to_rotmat
@@ -168,6 +168,12 @@ class FlightRunner:
         self.velocity_check = VelocityCheck()
         self.position_velocity = PositionVelocity()
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
+        session.on_warning = self._warn
+
+    def _warn(self, text: str) -> None:
+        """A warning from the link layer (another system commanding the vehicle): said and reported."""
+        self.warnings.append(text)
+        self.say(f"warning: {text}")
 
     @property
     def aborted(self) -> bool:
@@ -221,6 +227,8 @@ class FlightRunner:
             sample = self.clock.wait_tick()
         except LinkLostError as exc:
             raise Abort(str(exc), land=True, link_lost=True) from None
+        except VehicleDataError as exc:
+            raise Abort(str(exc), land=True) from None
         self.times.count(sample.time_ms)
         return sample
 

@@ -33,6 +33,11 @@ PARAM_RETRIES = 3
 
 AUTOPILOT_COMPONENT_ID = mavlink2.MAV_COMP_ID_AUTOPILOT1  # 1
 
+COMMANDING_TYPES = frozenset(("COMMAND_LONG", "COMMAND_INT", "SET_MODE", "SET_ATTITUDE_TARGET",
+                              "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "PARAM_SET"))
+"""Messages by which a system commands a vehicle: seen from another system than ours, addressed to
+our vehicle, they mean someone else is commanding it (``Session.other_commanders``)."""
+
 _NOT_VEHICLE_TYPES = frozenset((mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_GIMBAL, mavlink2.MAV_TYPE_ADSB,
                                 mavlink2.MAV_TYPE_ONBOARD_CONTROLLER))
 
@@ -164,6 +169,10 @@ class Session:
         self._next_heartbeat_s = -float("inf")
         self._params: dict[str, float] = {}
         self.msg_counts: dict[str, int] = {}
+        #: Systems other than ours seen commanding our vehicle: system id -> how it was seen.
+        self.other_commanders: dict[int, str] = {}
+        #: Called once per such system with a warning text (the flight logs and reports it).
+        self.on_warning: Callable[[str], None] | None = None
         self._heartbeat_msg = self.mav.heartbeat_encode(mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID,
                                                         0, 0, mavlink2.MAV_STATE_ACTIVE)
 
@@ -173,12 +182,13 @@ class Session:
         self._handlers.setdefault(msg_type, []).append(handler)
 
     def decode_only_handled(self, extra: tuple[str, ...] = ()) -> frozenset[int]:
-        """Decode only the message types someone handles (plus the session's own and ``extra``).
+        """Decode only the message types someone handles (plus the session's own, the commands it
+        watches for from other systems, and ``extra``).
 
         The others are still counted and logged but cost no decoding: a PX4 API link streams
         ATTITUDE, GLOBAL_POSITION_INT, VFR_HUD, ... that the flight never reads. Returns the ids.
         """
-        names = set(self._handlers) | {"HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE"} | set(extra)
+        names = set(self._handlers) | {"HEARTBEAT", "COMMAND_ACK", "PARAM_VALUE"} | COMMANDING_TYPES | set(extra)
         ids = frozenset(getattr(mavlink2, f"MAVLINK_MSG_ID_{n}") for n in names
                         if hasattr(mavlink2, f"MAVLINK_MSG_ID_{n}"))
         self.connection.decode_ids = ids
@@ -230,8 +240,12 @@ class Session:
             if mtype == "HEARTBEAT":
                 self._on_heartbeat(m)
             if vehicle.system_id and m._header.srcSystem != vehicle.system_id:
+                if mtype in COMMANDING_TYPES:
+                    self._watch_commander(m, mtype)
                 continue  # another system on the same link (a second GCS, a companion)
             if mtype == "COMMAND_ACK":
+                if m.target_system not in (0, self.mav.srcSystem):
+                    self.note_commander(m.target_system, f"the vehicle acknowledged its {command_name(m.command)}")
                 self._on_command_ack(m)
             elif mtype == "PARAM_VALUE":
                 self._params[m.param_id] = m.param_value
@@ -240,6 +254,22 @@ class Session:
                 for h in hs:
                     h(m)
         return len(msgs)
+
+    # -- other systems -------------------------------------------------------------------------
+    def _watch_commander(self, m, mtype: str) -> None:
+        src = m._header.srcSystem
+        if src == self.mav.srcSystem or getattr(m, "target_system", None) not in (0, self.vehicle.system_id):
+            return
+        what = command_name(m.command) if mtype in ("COMMAND_LONG", "COMMAND_INT") else mtype
+        self.note_commander(src, f"it sent {what}")
+
+    def note_commander(self, sysid: int, how: str) -> None:
+        """Warn once per system that commands our vehicle besides us."""
+        if sysid in self.other_commanders:
+            return
+        self.other_commanders[sysid] = how
+        if self.on_warning is not None:
+            self.on_warning(f"system {sysid} is commanding vehicle {self.vehicle.system_id} too ({how})")
 
     # -- heartbeat -----------------------------------------------------------------------------
     def service(self) -> None:

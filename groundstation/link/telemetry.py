@@ -23,6 +23,8 @@ model (docs/control.md, "Which thrust"), so it is neither requested nor decoded.
 from __future__ import annotations
 
 import collections
+import math
+import re
 from typing import Callable
 
 from pymavlink.dialects.v20 import all as mavlink2
@@ -55,6 +57,47 @@ class LinkLostError(Exception):
         super().__init__(f"link lost: no LOCAL_POSITION_NED for {silent_s:.2f} s (link_timeout_s {timeout_s:g})")
         self.silent_s = silent_s
         self.timeout_s = timeout_s
+
+
+_REFUSED_SENDER = re.compile(r"from system (\d+) refused")
+"""windback's SITL STATUSTEXT when it refuses a second system's setpoint or command."""
+
+
+class VehicleDataError(Exception):
+    """The vehicle sent a state no flight can be controlled on: a position, velocity, attitude or
+    IMU sample that is not finite, a quaternion that is not of unit length, a value beyond any
+    airframe's range. ``stream`` names the message, ``problem`` what is wrong with it."""
+
+    def __init__(self, stream: str, problem: str):
+        super().__init__(f"vehicle data invalid: {stream} {problem}")
+        self.stream = stream
+        self.problem = problem
+
+
+MAX_POSITION_M = 1.0e5
+"""Largest |position component| (m, local NED) taken as a state: 100 km from home, beyond any
+multirotor mission; larger values are corrupt data (a float's 3.4e38 would only abort later, as
+a geofence breach with a meaningless position)."""
+MAX_SPEED_M_S = 1.0e3
+"""Largest |velocity component| (m/s): three times the speed of sound."""
+MAX_ACCEL_M_S2 = 1.0e3
+"""Largest |specific force component| (m/s^2): six times the 16 g range of PX4's IMUs."""
+MAX_RATE_RAD_S = 1.0e2
+"""Largest |body rate component| (rad/s): three times the 2000 deg/s range of PX4's gyros."""
+UNIT_QUATERNION_TOLERANCE = 0.1
+"""How far from 1 the norm of a reported attitude quaternion may be: float32 round-off is 1e-7, an
+estimator's unnormalised output a few 1e-3; a zero-length or scaled quaternion is not an attitude."""
+
+
+def _bad_vector(values, limit: float) -> str | None:
+    """What is wrong with a vector of finite values bounded by ``limit`` (None: nothing)."""
+    for v in values:
+        if not math.isfinite(v):
+            return f"is not finite: {list(values)}"
+    for v in values:
+        if abs(v) > limit:
+            return f"has a component beyond {limit:g}: {list(values)}"
+    return None
 
 
 REORDER_WINDOW_MS = 10_000
@@ -128,6 +171,8 @@ class Telemetry:
         self.tick: TickSample | None = None
         self.ticks_merged = 0  # positions that replaced an untaken tick: the loop was too slow (real time)
         self.reordered = 0  # samples dropped because a newer one of their kind had arrived first
+        self.fault: VehicleDataError | None = None  # the first invalid state sample (the flight aborts on it)
+        self.rejected = 0  # invalid samples (state and DEBUG_VECT) not taken
         session.on("LOCAL_POSITION_NED", self._on_position)
         session.on("ATTITUDE_QUATERNION", self._on_attitude)
         session.on("HIGHRES_IMU", self._on_imu)
@@ -139,7 +184,19 @@ class Telemetry:
         self.on_setpoint_echo: Callable[[int, float], None] | None = None  # (time_boot_ms, thrust 0..1)
 
     # -- handlers ------------------------------------------------------------------------------
+    def _invalid(self, stream: str, problem: str | None) -> bool:
+        """Count an invalid sample (``problem`` not None) and keep the first as the fault."""
+        if problem is None:
+            return False
+        self.rejected += 1
+        if self.fault is None:
+            self.fault = VehicleDataError(stream, problem)
+        return True
+
     def _on_position(self, m) -> None:
+        if self._invalid("LOCAL_POSITION_NED", _bad_vector((m.x, m.y, m.z), MAX_POSITION_M)
+                         or _bad_vector((m.vx, m.vy, m.vz), MAX_SPEED_M_S)):
+            return
         t = m.time_boot_ms
         if _older(t, self.position_time_ms, REORDER_WINDOW_MS):
             self.reordered += 1
@@ -168,6 +225,14 @@ class Telemetry:
                           self.tau_d_frd_nm, self.true_fd_ned_n, self.landed_state)
 
     def _on_attitude(self, m) -> None:
+        q = (m.q1, m.q2, m.q3, m.q4)
+        problem = _bad_vector(q, 2.0) or _bad_vector((m.rollspeed, m.pitchspeed, m.yawspeed), MAX_RATE_RAD_S)
+        if problem is None:
+            norm = math.sqrt(sum(c * c for c in q))
+            if abs(norm - 1.0) > UNIT_QUATERNION_TOLERANCE:
+                problem = f"q is not a unit quaternion (norm {norm:.4g}): {list(q)}"
+        if self._invalid("ATTITUDE_QUATERNION", problem):
+            return
         if _older(m.time_boot_ms, self.attitude_time_ms, REORDER_WINDOW_MS):
             self.reordered += 1
             return
@@ -181,8 +246,11 @@ class Telemetry:
         if _older(m.time_usec, self.imu_time_us, REORDER_WINDOW_MS * 1000):
             self.reordered += 1
             return
-        self.imu_time_us = m.time_usec
         ax, ay, az = m.xacc, m.yacc, m.zacc
+        if self._invalid("HIGHRES_IMU", _bad_vector((ax, ay, az), MAX_ACCEL_M_S2)
+                         or _bad_vector((m.xgyro, m.ygyro, m.zgyro), MAX_RATE_RAD_S)):
+            return
+        self.imu_time_us = m.time_usec
         self.accel_frd_m_s2 = (ax, ay, az)
         self.gyro_frd_rad_s = (m.xgyro, m.ygyro, m.zgyro)
         s = self._acc_sum
@@ -195,10 +263,16 @@ class Telemetry:
         name = m.name
         if isinstance(name, bytes):
             name = name.decode("ascii", "replace")
+        if name not in ("TAU_D", "TRUE_FD"):
+            return
+        v = (m.x, m.y, m.z)
+        if not all(math.isfinite(c) for c in v):
+            self.rejected += 1  # an auxiliary estimate: the last valid one is kept, the flight goes on
+            return
         if name == "TAU_D":
-            self.tau_d_frd_nm = (m.x, m.y, m.z)
-        elif name == "TRUE_FD":
-            self.true_fd_ned_n = (m.x, m.y, m.z)
+            self.tau_d_frd_nm = v
+        else:
+            self.true_fd_ned_n = v
 
     def _on_attitude_target(self, m) -> None:
         """The setpoint the vehicle is applying (its thrust, its time): handed to ``on_setpoint_echo``."""
@@ -212,8 +286,12 @@ class Telemetry:
         text = m.text
         if isinstance(text, bytes):
             text = text.decode("utf-8", "replace")
-        self.statustexts.append((m.severity, text.rstrip("\x00")))
+        text = text.rstrip("\x00")
+        self.statustexts.append((m.severity, text))
         self.statustext_count += 1
+        refused = _REFUSED_SENDER.search(text)
+        if refused:   # windback's SITL refused another system's setpoint or command (docs/wire.md)
+            self.session.note_commander(int(refused.group(1)), "the vehicle refused it")
 
     def _on_sys_status(self, m) -> None:
         self.sensors_present = m.onboard_control_sensors_present
@@ -276,6 +354,7 @@ class VehicleClock:
 
     ``wait_tick`` blocks (polling the session) until a LOCAL_POSITION_NED whose time_boot_ms
     is at least one period after the previous tick, and returns the state captured with it.
+    An invalid state sample (``Telemetry.fault``) raises VehicleDataError instead of a tick.
     If no position arrives for ``kick_after_s`` of wall time after our last setpoint, ``kick``
     is called (the flight resends its last setpoint): a lockstep vehicle that lost a datagram
     would otherwise wait for us forever, and a real-time vehicle does not mind a repeated
@@ -309,6 +388,8 @@ class VehicleClock:
             tel.tick = None
         start_s = clock()
         while tel.tick is None:
+            if tel.fault is not None:
+                raise tel.fault
             session.poll(0.01)
             if tel.tick is not None:
                 break
@@ -321,6 +402,8 @@ class VehicleClock:
                 self.kicks += 1
                 self._last_activity_s = now
                 self.kick()
+        if tel.fault is not None:
+            raise tel.fault
         sample = tel.tick
         tel.tick = None
         self.last_tick_ms = sample.time_ms

@@ -224,7 +224,10 @@ class FakeVehicle:
 
 
 class FakeVehicleTransport:
-    """The ground station's end of a pipe to a FakeVehicle; reading pumps the vehicle."""
+    """The ground station's end of a pipe to a FakeVehicle; reading pumps the vehicle. Each read
+    is one message, as a UDP datagram."""
+
+    datagrams = True
 
     def __init__(self, vehicle: FakeVehicle):
         self.vehicle = vehicle

@@ -92,21 +92,22 @@ class HostileFrames:
     target_system : int
         The system id the receiver answers to; hostile frames aim at it, at 0 (broadcast) or at
         a wrong id.
-    sysid : int | None
-        Source system id of the frames (None: random per frame, as several rogue senders).
+    sysid : int | sequence of int | None
+        Source system id of the frames: one id (impersonating that system), ids to draw from per
+        frame, or None (any id, as several rogue senders).
     kinds : sequence of str
         Which of ``KINDS`` to produce (equally often).
     """
 
     def __init__(self, seed: int, targets: Sequence[str] = VEHICLE_INPUTS, target_system: int = 1,
-                 sysid: int | None = None, kinds: Sequence[str] = KINDS) -> None:
+                 sysid: int | Sequence[int] | None = None, kinds: Sequence[str] = KINDS) -> None:
         unknown = set(kinds) - set(KINDS)
         if unknown:
             raise ValueError(f"HostileFrames: unknown kinds {sorted(unknown)}")
         self.rng = random.Random(seed)
         self.targets = [_MESSAGES[name] for name in targets]
         self.target_system = target_system
-        self.sysid = sysid
+        self.sysids = list(range(256)) if sysid is None else [sysid] if isinstance(sysid, int) else list(sysid)
         self.kinds = tuple(kinds)
         self.seq = 0
         self._all = list(mavlink.mavlink_map.values())
@@ -196,5 +197,5 @@ class HostileFrames:
     def _frame(self, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
         r = self.rng
         self.seq = (self.seq + 1) & 0xFF
-        sysid = self.sysid if self.sysid is not None else r.randint(0, 255)
+        sysid = self.sysids[0] if len(self.sysids) == 1 else r.choice(self.sysids)
         return frame_v2(msg_id, crc_extra, payload, seq=self.seq, sysid=sysid, compid=r.randint(0, 255))
