@@ -674,9 +674,11 @@ class VehicleServer:
     def _cmd_set_message_interval(self, ep: Endpoint, p: tuple[float, ...]):
         if not (math.isfinite(p[0]) and math.isfinite(p[1])):
             return M.MAV_RESULT_DENIED, "SET_MESSAGE_INTERVAL: parameters not finite", []
-        msg_id, interval = int(p[0]), int(round(p[1]))
-        if interval < -1:
-            return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} us (-1, 0 or > 0)", []
+        msg_id, interval = _message_id(p[0]), int(round(p[1]))
+        if msg_id is None:
+            return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: message id {p[0]:g} out of range", []
+        if not -1 <= interval <= MAX_INTERVAL_US:
+            return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} us (-1, 0 or 1..{MAX_INTERVAL_US})", []
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             default_hz = st.HEARTBEAT.api_hz if ep.role == "api" else st.HEARTBEAT.gcs_hz
             period = {-1: 0.0, 0: 1.0 / default_hz}.get(interval, interval / 1e6)
@@ -695,14 +697,17 @@ class VehicleServer:
         return lambda: ep.link.send(ep.link.mav.message_interval_encode(msg_id, interval))
 
     def _cmd_get_message_interval(self, ep: Endpoint, p: tuple[float, ...]):
-        if not math.isfinite(p[0]):
-            return M.MAV_RESULT_DENIED, "GET_MESSAGE_INTERVAL: message id not finite", []
-        return M.MAV_RESULT_ACCEPTED, None, [self._interval_reply(ep, int(p[0]))]
+        msg_id = _message_id(p[0])
+        if msg_id is None:
+            return M.MAV_RESULT_DENIED, f"GET_MESSAGE_INTERVAL: message id {p[0]:g} not valid", []
+        return M.MAV_RESULT_ACCEPTED, None, [self._interval_reply(ep, msg_id)]
 
     def _cmd_request_message(self, ep: Endpoint, p: tuple[float, ...]):
-        if not math.isfinite(p[0]):
-            return M.MAV_RESULT_DENIED, "REQUEST_MESSAGE: message id not finite", []
-        msg_id = int(p[0])
+        msg_id = _message_id(p[0])
+        if msg_id is None:
+            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message id {p[0]:g} not valid", []
+        if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL and _message_id(p[1]) is None:
+            return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE MESSAGE_INTERVAL: message id {p[1]:g} not valid", []
         send = self._one_shot(ep, msg_id, p)
         if send is None:
             return M.MAV_RESULT_DENIED, f"REQUEST_MESSAGE: message {msg_id} not available", []
@@ -725,7 +730,7 @@ class VehicleServer:
         if msg_id == st.PROTOCOL_VERSION_MSG_ID:
             return lambda: link.queue_payload(msg_id, st.PROTOCOL_VERSION_CRC_EXTRA, st.build_protocol_version())
         if msg_id == M.MAVLINK_MSG_ID_MESSAGE_INTERVAL:
-            return self._interval_reply(ep, int(p[1]) if math.isfinite(p[1]) else -1)
+            return self._interval_reply(ep, _message_id(p[1]))
         if msg_id == M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN:
             o = self.ctx.projection.origin
             return lambda: link.send(link.mav.gps_global_origin_encode(
@@ -883,6 +888,20 @@ class VehicleServer:
             "radio": {f"{ep.role} {way}": getattr(ep.radio, way).stats.as_dict()
                       for ep in self.endpoints if ep.radio is not None for way in ("up", "down")},
         }
+
+
+#: Largest message id MESSAGE_INTERVAL can carry (its message_id field is uint16).
+MAX_MESSAGE_ID = 0xFFFF
+#: Largest interval MESSAGE_INTERVAL can carry (its interval_us field is int32), about 36 min.
+MAX_INTERVAL_US = 0x7FFFFFFF
+
+
+def _message_id(value: float) -> int | None:
+    """A command parameter as a message id (0..MAX_MESSAGE_ID), or None if it is not one: a NaN or
+    a huge float used to reach MESSAGE_INTERVAL's encoder and raise there (found by the fuzzer)."""
+    if not math.isfinite(value) or not 0 <= value <= MAX_MESSAGE_ID:
+        return None
+    return int(value)
 
 
 def _text(value: Any) -> str:
