@@ -1,5 +1,6 @@
 """Whole-file writes that a reader or a crash never sees half done: every file of a run directory
-that is written in one go (map.npz, report.json, experiment.json, the plots) goes through here.
+that is written in one go (map.npz, report.json, experiment.json, the plots) goes through here,
+and flight.csv, written a row at a time, through :class:`AtomicStream`.
 
 :func:`write_atomic` writes into a temporary file of a unique name in the file's own directory
 (``.NAME.<random>.tmp``, so two writers never share one), flushes and fsyncs it, renames it over
@@ -17,8 +18,8 @@ import os
 import tempfile
 from typing import BinaryIO, Callable
 
-__all__ = ["AtomicWriteError", "write_atomic", "write_bytes_atomic", "write_text_atomic", "write_json_atomic",
-           "fsync_directory", "current_umask"]
+__all__ = ["AtomicWriteError", "AtomicStream", "write_atomic", "write_bytes_atomic", "write_text_atomic",
+           "write_json_atomic", "fsync_directory", "current_umask"]
 
 
 class AtomicWriteError(OSError):
@@ -64,6 +65,50 @@ def write_atomic(path: str | os.PathLike, write_fn: Callable[[BinaryIO], None]) 
             raise AtomicWriteError(path, f"cannot write: {exc}") from exc
         raise
     fsync_directory(directory)
+
+
+class AtomicStream:
+    """A text file written bit by bit that appears under its name only when complete (flight.csv,
+    appended a row per tick while flying).
+
+    The rows go to a temporary file of a unique name in the file's directory
+    (``.NAME.<random>.tmp``, as :func:`write_atomic`'s); :meth:`commit` flushes and fsyncs it, renames
+    it over ``path`` and fsyncs the directory. A process killed before that leaves the temporary
+    with what was flushed (for a post-mortem), never a partial file under the real name.
+
+    Raises AtomicWriteError if the temporary cannot be created.
+    """
+
+    def __init__(self, path: str | os.PathLike, newline: str = ""):
+        self.path = os.fspath(path)
+        directory = os.path.dirname(os.path.abspath(self.path))
+        self.directory = directory
+        try:
+            fd, self.tmp_path = tempfile.mkstemp(prefix="." + os.path.basename(self.path) + ".", suffix=".tmp",
+                                                 dir=directory)
+        except OSError as exc:
+            raise AtomicWriteError(self.path, f"cannot create a temporary file in {directory}: {exc}") from exc
+        os.fchmod(fd, 0o666 & ~current_umask())
+        self.file = os.fdopen(fd, "w", newline=newline, encoding="utf-8")
+        self.committed = False
+
+    def flush(self) -> None:
+        """Hand what was written to the operating system (survives the process, not a power loss)."""
+        self.file.flush()
+
+    def commit(self) -> None:
+        """Make the file complete under its name (idempotent)."""
+        if self.committed:
+            return
+        try:
+            self.file.flush()
+            os.fsync(self.file.fileno())
+            self.file.close()
+            os.replace(self.tmp_path, self.path)
+        except OSError as exc:
+            raise AtomicWriteError(self.path, f"cannot write: {exc}") from exc
+        self.committed = True
+        fsync_directory(self.directory)
 
 
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> None:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 from groundstation.app import mapfile, runlog
 from groundstation.app.atomic import write_json_atomic
 from groundstation.app.mission import Mission
@@ -119,6 +121,58 @@ def new_run_dir(root: str | os.PathLike, name: str) -> Path:
     raise OSError(f"{root}: cannot create a run directory for {base}")
 
 
+SETPOINT_GAP_S = 2.0 * TICK_S
+"""A setpoint sent more than two control periods (40 ms, wall clock) after the previous one is a gap
+in the 50 Hz stream: the vehicle then flies the previous one for a whole extra period."""
+
+
+class SetpointTiming:
+    """Wall-clock intervals between consecutive setpoints and the cost of each map.npz save, for
+    report.json's ``setpoint_timing``: whether the periodic save delays the 50 Hz stream (a save
+    falls between one tick's setpoint and the next; the interval after it includes it). Meaningful
+    in real time; in lockstep the intervals are the simulation's pace."""
+
+    def __init__(self, clock=time.perf_counter):
+        self.clock = clock
+        self.intervals_s: list[float] = []
+        self.after_save_s: list[float] = []
+        self.save_s: list[float] = []
+        self._last_s: float | None = None
+        self._saved = False
+
+    def sent(self) -> None:
+        now = self.clock()
+        if self._last_s is not None:
+            dt = now - self._last_s
+            self.intervals_s.append(dt)
+            if self._saved:
+                self.after_save_s.append(dt)
+        self._saved = False
+        self._last_s = now
+
+    def map_saved(self, duration_s: float) -> None:
+        self.save_s.append(duration_s)
+        self._saved = True
+
+    def as_dict(self) -> dict:
+        iv = np.asarray(self.intervals_s)
+        after = np.asarray(self.after_save_s)
+        saves = np.asarray(self.save_s)
+        return {
+            "setpoints": len(iv) + (self._last_s is not None),
+            "interval_median_s": float(np.median(iv)) if len(iv) else None,
+            "interval_p99_s": float(np.percentile(iv, 99)) if len(iv) else None,
+            "interval_max_s": float(iv.max()) if len(iv) else None,
+            "gap_threshold_s": SETPOINT_GAP_S,
+            "gaps": int((iv > SETPOINT_GAP_S).sum()),
+            "map_saves": len(saves),
+            "map_save_mean_s": float(saves.mean()) if len(saves) else None,
+            "map_save_max_s": float(saves.max()) if len(saves) else None,
+            "interval_after_save_max_s": float(after.max()) if len(after) else None,
+            "gaps_after_save": int((after > SETPOINT_GAP_S).sum()),
+        }
+
+
 class RunRecorder:
     """What the flight writes while it flies: flight.csv, one row a tick, and the outbound's
     record with map.npz kept fresh (``MAP_SAVE_PERIOD_S`` on the wall clock and the vehicle's)."""
@@ -131,6 +185,7 @@ class RunRecorder:
         self.map_meta: dict = {}
         self._saved_wall_s = -math.inf
         self._saved_t_s = -math.inf
+        self.timing = SetpointTiming()
 
     def log(self, row: runlog.FlightRow) -> None:
         self.csv.write(row)
@@ -162,7 +217,9 @@ class RunRecorder:
             self.dmap.build_index()
 
     def save_map(self) -> None:
+        t0 = time.perf_counter()
         mapfile.save_map(self.run_dir / MAP_FILE, self.dmap, dict(self.map_meta, samples=len(self.dmap)))
+        self.timing.map_saved(time.perf_counter() - t0)
 
     def close(self) -> list[str]:
         """Close flight.csv and save the map a last time; returns warnings (a map that could not
@@ -224,6 +281,7 @@ class FlightFacts:
     response_lag: dict | None = None  # method.response.LeadSchedule.as_dict()
     # the observer's accelerometer noise at the return's start, m/s^2 per sample, NED (measured, floor)
     accel_noise_m_s2: tuple[tuple[float, float, float], float] | None = None
+    setpoint_timing: dict | None = None  # SetpointTiming.as_dict()
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -267,6 +325,7 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                     "motor_time_constant_s": facts.motor_time_constant_s,
                     "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source},
         "response_lag": facts.response_lag,
+        "setpoint_timing": facts.setpoint_timing,
         "ticks": facts.ticks,
         "vehicle_time_s": facts.vehicle_time_s,
         "wall_time_s": facts.wall_time_s,

@@ -17,7 +17,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from groundstation.app.atomic import fsync_directory
+from groundstation.app.atomic import AtomicStream
 from groundstation.method.control import TICK_S
 
 LEGS = ("outbound", "return")
@@ -78,38 +78,39 @@ class FlightRow:
 
 
 class FlightCsvWriter:
-    """Appends rows to flight.csv and flushes them to disk at least every ``flush_every_s``
-    of vehicle time, so a crash loses at most that much of the log.
+    """Appends rows to flight.csv and flushes them at least every ``flush_every_s`` of vehicle
+    time; the file appears under its name, complete, at :meth:`close`.
 
-    flight.csv grows row by row while the vehicle flies, so it cannot be written atomically as
-    a whole like the run's other files (``atomic``): a crash leaves every row flushed so far, the
-    last one perhaps cut short (:func:`read_flight_csv` stops at it). :meth:`close` fsyncs the
-    file *and its directory*, so a finished log and its name survive a power loss.
+    The rows go to a temporary file in the run directory (``atomic.AtomicStream``): a crash leaves
+    ``.flight.csv.<random>.tmp`` holding every row flushed so far (the last perhaps cut short,
+    :func:`read_flight_csv` stops at it), never a partial flight.csv. :meth:`close` fsyncs the
+    file, renames it and fsyncs the directory, so a finished log and its name survive a power loss.
     """
 
     def __init__(self, path: str | os.PathLike, flush_every_s: float = 1.0):
         self.path = Path(path)
-        self._file = open(self.path, "w", newline="")
-        self._writer = csv.writer(self._file)
+        self._stream = AtomicStream(self.path)
+        self._writer = csv.writer(self._stream.file)
         self._writer.writerow(FLIGHT_CSV_COLUMNS)
         self._flush_every_s = flush_every_s
         self._last_flush_t_s = -math.inf
         self.rows_written = 0
 
+    @property
+    def partial_path(self) -> Path:
+        """Where the rows are until :meth:`close`."""
+        return Path(self._stream.tmp_path)
+
     def write(self, row: FlightRow) -> None:
         self._writer.writerow(row.values())
         self.rows_written += 1
         if row.t_s - self._last_flush_t_s >= self._flush_every_s:
-            self._file.flush()
+            self._stream.flush()
             self._last_flush_t_s = row.t_s
 
     def close(self) -> None:
-        """Flush and fsync the file, close it, and fsync its directory (idempotent)."""
-        if not self._file.closed:
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
-            fsync_directory(self.path.parent)
+        """Flush and fsync the rows, rename them to flight.csv, fsync the directory (idempotent)."""
+        self._stream.commit()
 
     def __enter__(self) -> "FlightCsvWriter":
         return self

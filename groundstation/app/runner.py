@@ -238,6 +238,7 @@ class FlightRunner:
         except SetpointError as exc:
             raise Abort(f"controller produced an invalid setpoint: {exc}") from None
         self.clock.mark_sent()
+        self.files.timing.sent()
         self.timing.uplink.sent(time_ms, self.sender.last_thrust_norm)
         self.estimate.advance_motor(self.sender.applied_thrust_n, self.timing.uplink.extra_ticks)
 
@@ -438,4 +439,4 @@ class FlightRunner:
                                                     velocity_disagreement_m_s=self.velocity_check.disagreement(),
                                                     velocity_source="vehicle" if self.velocity_check.agrees()
                                                     else "position derivative"),
-                                  warnings=tuple(self.warnings))
+                                  setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings))

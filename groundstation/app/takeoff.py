@@ -114,5 +114,6 @@ def take_off(r: "FlightRunner", s: TickSample) -> None:
     r.publisher.mission_duration_s = r.reference.duration_s
     r.files.start_map({"mission": m.name, "seed": m.sitl.seed if r.files.world else None,
                           "recorded_leg": "outbound", "outbound_speed_m_s": m.outbound.speed_m_s,
-                          "start_ned_m": list(r.start_ned_m), "started_utc": rundir.utc_stamp()})
+                          "start_ned_m": list(r.start_ned_m), "started_utc": rundir.utc_stamp(),
+                          "t0_time_boot_ms": s.time_ms})  # the vehicle's clock at t_s = 0
     r.stage = "fly"

@@ -194,7 +194,8 @@ def test_a_writer_killed_at_random_moments_never_leaves_a_broken_file(tmp_path):
 # --- every whole-file write of the app goes through the helper --------------------------------
 
 STREAMS = {
-    ("runlog.py", "FlightCsvWriter.__init__", "open"): "flight.csv, appended row by row while flying",
+    ("atomic.py", "AtomicStream.__init__", "mkstemp"): "flight.csv's temporary, appended row by row while flying",
+    ("atomic.py", "AtomicStream.commit", "replace"): "flight.csv's rename when the flight is over",
     ("sitl_process.py", "SitlProcess.start", "open"): "the SITL child's output, streamed into its log",
     ("sitl_process.py", "SitlProcess.__init__", "mkstemp"): "the name of that log",
     ("atomic.py", "write_atomic", "mkstemp"): "the helper itself",

@@ -46,26 +46,32 @@ def test_header_is_design_order(tmp_path):
     assert path.read_text().splitlines()[0].split(",") == DESIGN_COLUMNS
 
 
-def test_close_fsyncs_the_log_and_then_its_directory_once(tmp_path, monkeypatch):
-    """flight.csv is appended while flying (no atomic rename): on close, the file's data and then
-    the directory entry that names it are made durable."""
+def test_the_log_appears_under_its_name_only_when_closed_and_durable(tmp_path, monkeypatch):
+    """flight.csv is appended while flying into a temporary of a unique name; on close the rows are
+    fsynced, renamed to flight.csv and the directory entry made durable: a crash never leaves a
+    partial flight.csv."""
+    from groundstation.app import atomic
+
     path = tmp_path / "flight.csv"
     synced = []
-    real_fsync = runlog.os.fsync
+    real_fsync = atomic.os.fsync
 
     def fsync(fd):
         synced.append("file")
         real_fsync(fd)
 
-    monkeypatch.setattr(runlog.os, "fsync", fsync)
-    monkeypatch.setattr(runlog, "fsync_directory", lambda d: synced.append(("dir", str(d))))
+    monkeypatch.setattr(atomic.os, "fsync", fsync)
+    monkeypatch.setattr(atomic, "fsync_directory", lambda d: synced.append(("dir", str(d))))
     w = runlog.FlightCsvWriter(path)
     w.write(_row(0.0, "takeoff", 0.0))
     assert synced == []  # not every row: a flush at most once a second, no fsync while flying
+    assert not path.exists() and w.partial_path.parent == tmp_path and w.partial_path.name.startswith(".flight.csv.")
+    assert len(runlog.read_flight_csv(w.partial_path)) == 1   # the flushed rows, readable after a crash
     w.close()
     w.close()  # idempotent
     assert synced == ["file", ("dir", str(tmp_path))]
     assert len(runlog.read_flight_csv(path)) == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["flight.csv"]
 
 
 def test_row_values_line_up_with_the_header(tmp_path):
