@@ -208,7 +208,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         display.stop(runner.final_status())
     _finish(connection, sitl)
     result = report(runner.aborted, runner.abort_reason)
-    if options.write_plots:
+    if options.write_plots and not runner.link_lost:
         rundir.write_plots(run_dir, say)
     return FlightResult(run_dir, result, runner.aborted, runner.abort_reason, runner.times.vehicle_time_s,
                         runner.times.wall_time_s, runner.times.ticks)

@@ -56,6 +56,9 @@ from groundstation.method.velocity import PositionVelocity, VelocityCheck
 from groundstation.method.return_modes import MapOptions, ReturnContext, ReturnModeError, ReturnTick, start_return_mode
 
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
+PLOTS_SKIPPED_LINK_LOST = "plots/ not drawn: the link to the vehicle was lost, so gcs exits at once (gcs report RUN_DIR draws them)"
+"""After a lost link the flight's files are written and gcs exits within link_timeout_s + 1 s (the
+user must learn at once that the vehicle is on its own); drawing the plots would take about 1.2 s more."""
 NO_FORCE = (0.0, 0.0, 0.0)
 
 
@@ -169,6 +172,7 @@ class FlightRunner:
         self.position_velocity = PositionVelocity()
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
         session.on_warning = self._warn
+        self.link_lost = False  # the flight ended because nothing reached the vehicle any more
 
     def _warn(self, text: str) -> None:
         """A warning from the link layer (another system commanding the vehicle): said and reported."""
@@ -401,6 +405,8 @@ class FlightRunner:
             else:
                 self.start_command(mavlink2.MAV_CMD_DO_SET_MODE, *self.profile.land_set_mode)
         if exc.link_lost:
+            self.link_lost = True
+            self.warnings.append(PLOTS_SKIPPED_LINK_LOST)
             return  # the vehicle's own failsafe lands it; nothing more reaches it
         self.stage = "abort_land"
         try:

@@ -39,12 +39,12 @@ def _start_sitl(port: int) -> tuple[subprocess.Popen, tuple[str, int]]:
     return proc, (found.group(1), int(found.group(2)))
 
 
-def _heartbeats(conn, seconds: float) -> int:
-    end, n = time.monotonic() + seconds, 0
+def _heartbeat_within(conn, seconds: float) -> bool:
+    end = time.monotonic() + seconds
     while time.monotonic() < end:
-        m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
-        n += m is not None
-    return n
+        if conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2) is not None:
+            return True
+    return False
 
 
 def test_a_burst_of_hostile_frames_does_not_take_the_api_link_from_a_passive_client():
@@ -57,7 +57,7 @@ def test_a_burst_of_hostile_frames_does_not_take_the_api_link_from_a_passive_cli
             fuzzer.sendto(frame, api_source)
         while conn.recv_match(blocking=False) is not None:   # what was queued before the burst
             pass
-        assert _heartbeats(conn, HEARTBEAT_WAIT_S) >= 1, "no HEARTBEAT on the configured port after the burst"
+        assert _heartbeat_within(conn, HEARTBEAT_WAIT_S), "no HEARTBEAT on the configured port after the burst"
         assert proc.poll() is None
     finally:
         fuzzer.close()
