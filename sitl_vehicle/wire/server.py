@@ -76,6 +76,11 @@ CONTROL_MSG_IDS = frozenset((M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG
                              M.MAVLINK_MSG_ID_COMMAND_INT, M.MAVLINK_MSG_ID_SET_MODE, M.MAVLINK_MSG_ID_PARAM_SET,
                              M.MAVLINK_MSG_ID_REQUEST_DATA_STREAM))
 
+#: HEARTBEAT intervals SET_MESSAGE_INTERVAL may set (us): 50 Hz at most, 1 Hz at least. Every client
+#: on a link depends on it (MAVLink's heartbeat microservice: 1 Hz; a ground station counts a
+#: vehicle lost after a few missed ones): the fuzzer turned it off (-1) and up to a flood of 8 kHz.
+HEARTBEAT_INTERVAL_US = (20_000, 1_000_000)
+
 #: Lockstep with a radio link: the longest a setpoint lets the vehicle run while no new
 #: LOCAL_POSITION_NED gets through (s of vehicle time). Twice the default COM_OF_LOSS_T: a link
 #: that loses that much has long since tripped the offboard-loss failsafe.
@@ -681,8 +686,10 @@ class VehicleServer:
             return M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} us (-1, 0 or 1..{MAX_INTERVAL_US})", []
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             default_hz = st.HEARTBEAT.api_hz if ep.role == "api" else st.HEARTBEAT.gcs_hz
-            period = {-1: 0.0, 0: 1.0 / default_hz}.get(interval, interval / 1e6)
-            ep.heartbeat.set_period(period)
+            if interval != 0 and not HEARTBEAT_INTERVAL_US[0] <= interval <= HEARTBEAT_INTERVAL_US[1]:
+                return (M.MAV_RESULT_DENIED, f"SET_MESSAGE_INTERVAL: HEARTBEAT interval {interval} us outside "
+                        f"{HEARTBEAT_INTERVAL_US[0]}..{HEARTBEAT_INTERVAL_US[1]} (0: default)", [])
+            ep.heartbeat.set_period(1.0 / default_hz if interval == 0 else interval / 1e6)
             return M.MAV_RESULT_ACCEPTED, None, []
         if ep.schedule.set_interval(msg_id, interval, self.t_us):
             return M.MAV_RESULT_ACCEPTED, None, []

@@ -39,3 +39,16 @@ def test_message_ids_beyond_message_interval_s_range_are_denied_not_raised():
         assert hover.server.tally.handler_errors == 0
     finally:
         hover.close()
+
+
+def test_heartbeat_cannot_be_turned_off_or_flooded():
+    """The real-time fuzz of a ``sitl`` process (bench/fuzz.py) turned HEARTBEAT off with interval -1
+    (the issue's symptom, by another road) and raised it to 8 kHz with 1 us."""
+    hover = FuzzedHover(seed=1)
+    try:
+        for interval_us in (-1, 1, 10_000_000):
+            assert hover.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, interval_us) == mavlink.MAV_RESULT_DENIED
+        assert hover.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 500_000) == mavlink.MAV_RESULT_ACCEPTED
+        assert hover.server.endpoints[0].heartbeat.period_s == 0.5
+    finally:
+        hover.close()
