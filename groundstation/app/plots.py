@@ -19,13 +19,17 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from matplotlib.figure import Figure
 
 from groundstation.app.atomic import write_atomic
 from groundstation.app.mapfile import MapFileError, load_map
 from groundstation.app.runlog import LEGS, FlightTable, RunFileError, leg_metrics, read_flight_csv
 from groundstation.method.control import TICK_S
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 PLOTS_DIR = "plots"
 MAP_FILE = "map.npz"
@@ -114,6 +118,14 @@ def _note(ax, text: str) -> None:
             bbox=dict(facecolor="white", edgecolor="0.8", alpha=0.9))
 
 
+def _new_figure(**kwargs) -> "Figure":
+    """A matplotlib Figure. matplotlib is imported here, not with the module: ``gcs fly`` prints its
+    summary through this module (phase segments, the map reader) and must not pay matplotlib's
+    0.9 s import when it draws nothing, as after a lost link."""
+    from matplotlib.figure import Figure
+    return Figure(**kwargs)
+
+
 def _save(fig: Figure, path: Path) -> Path:
     """Write the PNG atomically (``atomic.write_atomic``), so a reader never sees half a picture."""
     write_atomic(path, lambda f: fig.savefig(f, format="png", dpi=DPI))
@@ -131,7 +143,7 @@ def plot_error(table: FlightTable, path: Path, title: str = "") -> Path:
     norm = np.linalg.norm(err, axis=1)
     segments = phase_segments(table)
     legs = leg_metrics(table, {})
-    fig = Figure(figsize=(9.0, 7.5), layout="constrained")
+    fig = _new_figure(figsize=(9.0, 7.5), layout="constrained")
     axes = fig.subplots(4, 1, sharex=True)
     for i, ax in enumerate(axes[:3]):
         _shade(ax, segments, label=(i == 0))
@@ -168,7 +180,7 @@ def plot_force(table: FlightTable, path: Path, notes: list[str], title: str = ""
     ff_rows = _finite_rows(ff) & np.any(ff != 0.0, axis=1)
     have_ff = bool(ff_rows.any())
     segments = phase_segments(table)
-    fig = Figure(figsize=(9.0, 6.5), layout="constrained")
+    fig = _new_figure(figsize=(9.0, 6.5), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     missing = []
     if not have_true:
@@ -279,7 +291,7 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
     extent_m = float(max(span_ne_m.max(), 0.1))
     # An elongated route gets a wide, low figure rather than a square one with empty margins.
     height_in = float(np.clip(9.0 * (span_ne_m[0] + 0.3 * extent_m) / (span_ne_m[1] + 0.3 * extent_m) + 1.5, 4.0, 9.0))
-    fig = Figure(figsize=(9.0, height_in), layout="constrained")
+    fig = _new_figure(figsize=(9.0, height_in), layout="constrained")
     ax = fig.subplots()
     ax.plot(ref[:, 1], ref[:, 0], color="0.4", ls="--", lw=1.0, label="reference")
     phases = table.phase
@@ -338,7 +350,7 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
 
 def plot_map(dmap: MapData, path: Path) -> Path:
     """What a map holds: its samples in top view with force arrows, and force against sample time."""
-    fig = Figure(figsize=(10.0, 5.0), layout="constrained")
+    fig = _new_figure(figsize=(10.0, 5.0), layout="constrained")
     ax_top, ax_f = fig.subplots(1, 2, width_ratios=(1.1, 1.0))
     p, f = dmap.pos_ned_m, dmap.force_ned_n
     if len(dmap):

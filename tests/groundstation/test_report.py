@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import matplotlib.figure
 from matplotlib import image as mpimg
 from rich.console import Console
 
@@ -131,7 +132,7 @@ def test_a_picture_that_cannot_be_written_is_named_and_exits_2(tmp_path, capsys,
     def full_disk(*args, **kwargs):
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(plots.Figure, "savefig", full_disk)
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", full_disk)
     assert report.map_show_command(run / "map.npz", _console()[0]) == 2
     err = capsys.readouterr().err
     assert f"{run / 'map.png'}: cannot write the picture (cannot write: [Errno 28] No space left" in err
