@@ -180,14 +180,22 @@ def test_a_route_south_and_west_of_the_origin_spawns_there(tmp_path):
     assert float(first["pos_e_m"]) == pytest.approx(-0.5, abs=0.01)
 
 
-def test_signed_flight(tmp_path):
+def test_signed_flight_flies_as_the_unsigned_one(tmp_path):
+    """Issue 13, item 4: with a key on both sides nothing is refused, and the lockstep flight is the
+    same tick for tick as without one (signing changes the frames, not what they carry)."""
     key = tmp_path / "key.hex"
     key.write_text(bytes(range(100, 132)).hex())
-    proc, out = fly(tmp_path, MISSIONS / "short_jet.yaml", "--signing-key-file", str(key))
+    proc, out = fly(tmp_path / "signed", MISSIONS / "short_jet.yaml", "--signing-key-file", str(key))
     assert proc.returncode == 0, proc.stderr[-2000:]
     r = report(out)
-    assert r["link"]["signed"] is True and r["link"]["bad_data"] == 0
+    link = r["link"]
+    assert link["signed"] is True and link["bad_data"] == 0
+    assert link["unsigned_rejected"] == link["bad_signature"] == link["replayed"] == link["unsigned_received"] == 0
     assert "--signing-key-file" in r["sitl"]["command"]  # the SITL got the key too, so it checked ours
+    plain_proc, plain = fly(tmp_path / "unsigned", MISSIONS / "short_jet.yaml")
+    assert plain_proc.returncode == 0, plain_proc.stderr[-2000:]
+    assert report(plain)["legs"] == r["legs"]
+    assert (plain / "flight.csv").read_bytes() == (out / "flight.csv").read_bytes()
 
 
 def start_flight(out: Path, env: dict | None = None) -> subprocess.Popen:

@@ -49,14 +49,21 @@ class HostileVehicleTransport(FakeVehicleTransport):
         self.sent = 0
         self.kinds: collections.Counter = collections.Counter()
         self._rng = random.Random(seed)
+        self._queued = 0
 
     def read(self) -> bytes:
         data = super().read()
-        if data and self.sent < self.budget and self._rng.random() < self.rate:
+        if not data:
+            return data
+        if self._queued:           # a hostile frame itself: no more after it
+            self._queued -= 1
+            return data
+        if self.sent < self.budget and self._rng.random() < self.rate:
             for _ in range(min(self._rng.randint(1, 3), self.budget - self.sent)):
                 kind, frame = self.frames.next()
                 self.kinds[kind] += 1
                 self.sent += 1
+                self._queued += 1
                 self._to_gcs.appendleft(frame)
         return data
 
