@@ -22,6 +22,7 @@ step.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from typing import Sequence
 
@@ -315,5 +316,18 @@ def _map_show(args: argparse.Namespace) -> int:
     return report.map_show_command(args.path, make_console())
 
 
+def console_main() -> None:
+    """The ``gcs`` console script: :func:`main`, then the process ends at once.
+
+    Every file a command writes is complete, fsynced and closed when ``main`` returns (``atomic``),
+    so the interpreter's own shutdown (0.3-0.5 s with numpy, scipy and pymavlink loaded) only
+    delays the exit code: after a lost link the user must learn within link_timeout_s + 1 s that
+    the vehicle is on its own (docs/reliability.md). Tests call ``main``, which returns."""
+    code = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    console_main()

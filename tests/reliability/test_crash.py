@@ -29,12 +29,11 @@ LANDED_WITHIN_S = 15.0
 0.5 m/s, the land detector's trigger time; 15 s leaves a loaded machine three times that."""
 LINK_TIMEOUT_S = 0.5
 """CRASH_MISSION's safety.link_timeout_s."""
-REPORT_WITHIN_S = LINK_TIMEOUT_S + 1.0
-"""The issue's bound: report.json written (measured 0.53 s after the kill: the timeout and a few
-milliseconds of writing). gcs then prints its summary and exits (measured 1.07 s after the kill;
-bench/crash.py prints the exit time of ten tries)."""
-EXIT_WITHIN_S = LINK_TIMEOUT_S + 5.0
-"""A loose bound on the exit itself, which here includes the interpreter's teardown on a loaded machine."""
+EXIT_WITHIN_S = LINK_TIMEOUT_S + 1.0
+"""The issue's bound on gcs's exit after the vehicle dies. Measured 0.62 s after the kill (the
+timeout, report.json 0.52 s, the summary 0.1 s, then ``cli.console_main`` ends the process without
+the interpreter's shutdown): 0.9 s of margin for a loaded machine; bench/crash.py times ten tries."""
+REPORT_WITHIN_S = EXIT_WITHIN_S
 MAP_LOSS_BOUND_S = 1.0 + 0.04
 """map.npz is saved once a second of vehicle time (rundir.MAP_SAVE_PERIOD_S); two 20 ms ticks more
 for the sample in flight between the vehicle and the ground station when it died."""
