@@ -206,8 +206,8 @@ def start_flight(out: Path, env: dict | None = None) -> subprocess.Popen:
                             stderr=subprocess.PIPE, text=True, env=env)
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and proc.poll() is None:
-        csv_path = out / "flight.csv"
-        if csv_path.exists() and ",outbound," in csv_path.read_text():
+        # flight.csv gets its name when the flight is over; until then the rows are in a temporary
+        if any(",outbound," in p.read_text() for p in out.glob(".flight.csv.*.tmp")):
             break
         time.sleep(0.05)
     return proc
