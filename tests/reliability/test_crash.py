@@ -83,7 +83,7 @@ def test_a_ground_station_killed_in_the_outbound_leaves_a_readable_map_missing_a
         time.sleep(0.5)
         rig.kill(rig.gcs)
         rig.gcs.wait(10)
-        time.sleep(1.5)      # the lockstep vehicle has stopped with the setpoints; its last telemetry arrives
+        time.sleep(0.5)      # the lockstep vehicle stopped with the setpoints; its last bundle is on the way
         last_vehicle_ms = max(s.time_ms for s in rig.samples)
     finally:
         rig.close()
