@@ -45,7 +45,7 @@ from groundstation.app.status_publisher import StatusPublisher
 from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.profiles import AttitudeSetpointSender, AutopilotProfile, SetpointError
 from groundstation.link.session import Session
-from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock
+from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
 from groundstation.method.frames import euler_to_quat, quat_to_rotmat
@@ -56,6 +56,9 @@ from groundstation.method.velocity import PositionVelocity, VelocityCheck
 from groundstation.method.return_modes import MapOptions, ReturnContext, ReturnModeError, ReturnTick, start_return_mode
 
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
+PLOTS_SKIPPED_LINK_LOST = "plots/ not drawn: the link to the vehicle was lost, so gcs exits at once (gcs report RUN_DIR draws them)"
+"""After a lost link the flight's files are written and gcs exits within link_timeout_s + 1 s (the
+user must learn at once that the vehicle is on its own); drawing the plots would take about 1.2 s more."""
 NO_FORCE = (0.0, 0.0, 0.0)
 
 
@@ -168,6 +171,13 @@ class FlightRunner:
         self.velocity_check = VelocityCheck()
         self.position_velocity = PositionVelocity()
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
+        session.on_warning = self._warn
+        self.link_lost = False  # the flight ended because nothing reached the vehicle any more
+
+    def _warn(self, text: str) -> None:
+        """A warning from the link layer (another system commanding the vehicle): said and reported."""
+        self.warnings.append(text)
+        self.say(f"warning: {text}")
 
     @property
     def aborted(self) -> bool:
@@ -221,6 +231,8 @@ class FlightRunner:
             sample = self.clock.wait_tick()
         except LinkLostError as exc:
             raise Abort(str(exc), land=True, link_lost=True) from None
+        except VehicleDataError as exc:
+            raise Abort(str(exc), land=True) from None
         self.times.count(sample.time_ms)
         return sample
 
@@ -230,6 +242,7 @@ class FlightRunner:
         except SetpointError as exc:
             raise Abort(f"controller produced an invalid setpoint: {exc}") from None
         self.clock.mark_sent()
+        self.files.timing.sent()
         self.timing.uplink.sent(time_ms, self.sender.last_thrust_norm)
         self.estimate.advance_motor(self.sender.applied_thrust_n, self.timing.uplink.extra_ticks)
 
@@ -392,6 +405,8 @@ class FlightRunner:
             else:
                 self.start_command(mavlink2.MAV_CMD_DO_SET_MODE, *self.profile.land_set_mode)
         if exc.link_lost:
+            self.link_lost = True
+            self.warnings.append(PLOTS_SKIPPED_LINK_LOST)
             return  # the vehicle's own failsafe lands it; nothing more reaches it
         self.stage = "abort_land"
         try:
@@ -430,4 +445,4 @@ class FlightRunner:
                                                     velocity_disagreement_m_s=self.velocity_check.disagreement(),
                                                     velocity_source="vehicle" if self.velocity_check.agrees()
                                                     else "position derivative"),
-                                  warnings=tuple(self.warnings))
+                                  setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings))
