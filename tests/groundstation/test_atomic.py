@@ -5,10 +5,6 @@ by SIGKILL, and every whole-file write of the app going through it."""
 import ast
 import json
 import os
-import random
-import signal
-import subprocess
-import sys
 import textwrap
 import threading
 from pathlib import Path
@@ -16,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from groundstation.app import atomic
+from killed_writer import kill_during_writes
 from groundstation.app.atomic import (AtomicWriteError, write_atomic, write_bytes_atomic, write_json_atomic,
                                       write_text_atomic)
 
@@ -173,19 +170,7 @@ _WRITER = textwrap.dedent("""
 
 def test_a_writer_killed_at_random_moments_never_leaves_a_broken_file(tmp_path):
     path = tmp_path / "report.json"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    rng = random.Random(7)
-    for trial in range(5):
-        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, env=env)
-        try:
-            wanted = rng.randint(2, 20)  # each byte announces a write about to start: kill during one
-            got = proc.stdout.read(wanted)
-            assert len(got) == wanted, "writer died early"
-            os.kill(proc.pid, signal.SIGKILL)
-        finally:
-            proc.kill()
-            proc.wait(timeout=10)
-            proc.stdout.close()
+    for _ in kill_during_writes(_WRITER, path, trials=5, max_writes=20, seed=7):
         data = json.loads(path.read_text())  # must not raise
         assert data["rows"] == list(range(20000 + data["i"]))
     assert all(p.name == "report.json" or p.name.startswith(".report.json.") for p in tmp_path.iterdir())

@@ -4,11 +4,6 @@ random moments), and the method package left without file I/O."""
 
 import ast
 import json
-import os
-import random
-import signal
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
@@ -16,6 +11,7 @@ import numpy as np
 import pytest
 
 from groundstation.app import mapfile
+from killed_writer import kill_during_writes
 from groundstation.app.mapfile import MapFileError, load_map, save_map
 from groundstation.method.dmap import DisturbanceMap
 
@@ -156,20 +152,7 @@ _WRITER = textwrap.dedent("""
 
 def test_refresh_killed_at_random_moments_never_leaves_a_broken_file(tmp_path):
     path = tmp_path / "map.npz"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
-    rng = random.Random(11)
-    for trial in range(6):
-        proc = subprocess.Popen([sys.executable, "-c", _WRITER, str(path)], stdout=subprocess.PIPE, env=env)
-        try:
-            # each byte announces a refresh about to start: kill during one of them
-            wanted = rng.randint(2, 25)
-            got = proc.stdout.read(wanted)
-            assert len(got) == wanted, "writer died early"
-            os.kill(proc.pid, signal.SIGKILL)
-        finally:
-            proc.kill()
-            proc.wait(timeout=10)
-            proc.stdout.close()
+    for _ in kill_during_writes(_WRITER, path, trials=6, max_writes=25, seed=11):
         m = load_map(path)  # must not raise
         n = len(m)
         assert n % 50 == 0 and n >= 50
