@@ -48,7 +48,7 @@ from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
-from groundstation.method.frames import euler_to_quat, quat_to_rotmat
+from groundstation.method.frames import euler_to_quat
 from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
@@ -111,8 +111,7 @@ class DisturbanceEstimate:
         if self.observer is None or not airborne:
             self.observer_input = None
             return fd, raw
-        R = quat_to_rotmat(s.q_wxyz)
-        u_now = -self.motor.thrust_n / self.mass_kg * R[:, 2]
+        u_now = -self.motor.thrust_n / self.mass_kg * self.force.R_ned_frd[:, 2]
         u_now[2] += estimation.GRAVITY_M_S2
         # the thrust over the period just ended: the mean of its ends (trapezoid)
         u = u_now if self._u_prev is None else 0.5 * (u_now + self._u_prev)

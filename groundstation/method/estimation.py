@@ -299,6 +299,7 @@ class ForceEstimator:
         self._filter = LowPassFilter(cutoff_hz, dt_s, initial_force_ned_n)
         self._bias = None if bias_cutoff_hz is None else AccelBiasEstimator(bias_cutoff_hz, dt_s, gravity_m_s2)
         self._raw = np.zeros(3)
+        self.R_ned_frd = np.eye(3)  # the attitude of the last update, as a rotation matrix
 
     @property
     def cutoff_hz(self) -> float:
@@ -335,7 +336,7 @@ class ForceEstimator:
         a = _vec3(specific_force_frd_m_s2, "ForceEstimator.update()", "specific_force_frd_m_s2")
         if not math.isfinite(thrust_n):
             raise EstimationError(f"ForceEstimator.update(): thrust_n is not finite ({thrust_n})")
-        R = quat_to_rotmat(q_wxyz)
+        self.R_ned_frd = R = quat_to_rotmat(q_wxyz)
         if self._bias is not None and vel_ned_m_s is not None:
             a = a - self._bias.update(a, R, vel_ned_m_s, since_prev_s)
         elif self._bias is not None:
