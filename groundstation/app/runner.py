@@ -52,7 +52,7 @@ from groundstation.method.frames import euler_to_quat
 from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
-from groundstation.method.velocity import PositionVelocity, VelocityCheck
+from groundstation.method.velocity import HORIZONTAL, VERTICAL, PositionVelocity, VelocityCheck
 from groundstation.method.return_modes import MapOptions, ReturnContext, ReturnModeError, ReturnTick, start_return_mode
 
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
@@ -167,7 +167,8 @@ class FlightRunner:
         self.timing = VehicleTiming(TICK_S, DEFAULT_ACC_LEAD_S, mission.controller.acc_lead_s, mission.map.lookahead_s)
         telemetry.on_setpoint_echo = self.timing.uplink.echo
         self._phase = ""  # the reference's phase at the last tick flown
-        self.velocity_check = VelocityCheck()
+        self.velocity_check = VelocityCheck(HORIZONTAL)
+        self.vertical_velocity_check = VelocityCheck(VERTICAL)
         self.position_velocity = PositionVelocity()
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
         session.on_warning = self._warn
@@ -380,14 +381,19 @@ class FlightRunner:
             check_in_flight(self.mission.safety, s.pos_ned_m, err)
 
     def velocity(self, s: TickSample):
-        """The velocity this tick flies on: the vehicle's, or its position's derivative horizontally
-        where the two disagree (method.velocity). The controller damps on it, and the estimate
-        differentiates it (the accelerometer bias) and starts its observer from it."""
+        """The velocity this tick flies on: per axis group (horizontal, vertical), the vehicle's, or
+        its position's derivative where the two disagree (method.velocity). The controller damps
+        on it, and the estimate differentiates it (the accelerometer bias) and starts its observer
+        from it."""
         self.velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
-        vel = self.position_velocity.update(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
-        if self.velocity_check.agrees():
+        self.vertical_velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
+        derived = self.position_velocity.update(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
+        h = self.velocity_check.agrees()
+        v = self.vertical_velocity_check.agrees()
+        if h and v:
             return s.vel_ned_m_s
-        return (vel[0], vel[1], s.vel_ned_m_s[2])
+        reported = s.vel_ned_m_s
+        return (reported[0] if h else derived[0], reported[1] if h else derived[1], reported[2] if v else derived[2])
 
     # -- abort ---------------------------------------------------------------------------------
     def _abort(self, exc: Abort) -> None:
@@ -432,6 +438,16 @@ class FlightRunner:
         # "done": the landing's disarm was acknowledged (or the heartbeat said so); landing.py
         return self.publisher.final(self.aborted, self.abort_reason, self.warnings, disarmed=self.stage == "done")
 
+    def _velocity_facts(self) -> dict:
+        """report.json's verdicts of the velocity checks: horizontal (``velocity_*``, as before the
+        vertical one existed) and vertical (``vertical_velocity_*``)."""
+        out = {}
+        for prefix, check in (("velocity", self.velocity_check), ("vertical_velocity", self.vertical_velocity_check)):
+            out[f"{prefix}_slope"] = check.slope()
+            out[f"{prefix}_disagreement_m_s"] = check.disagreement()
+            out[f"{prefix}_source"] = "vehicle" if check.agrees() else "position derivative"
+        return out
+
     def facts(self) -> rundir.FlightFacts:
         """The figures report.json takes from the flight."""
         t = self.times
@@ -440,8 +456,5 @@ class FlightRunner:
                                   vehicle_time_s=t.vehicle_time_s, wall_time_s=t.wall_time_s,
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
-                                  response_lag=dict(self.timing.as_dict(), velocity_slope=self.velocity_check.slope(),
-                                                    velocity_disagreement_m_s=self.velocity_check.disagreement(),
-                                                    velocity_source="vehicle" if self.velocity_check.agrees()
-                                                    else "position derivative"),
+                                  response_lag=dict(self.timing.as_dict(), **self._velocity_facts()),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings))

@@ -4,13 +4,16 @@ The position controller's damping acts on the velocity the vehicle reports (LOCA
 With motion capture the two agree (windback's SITL, ArduPilot SITL: the position's change per
 second is the mean velocity to within a few per cent). PX4 SIH's estimator reports a velocity
 whose horizontal part is more than twice what its position's change shows (docs/autopilot.md
-"Real autopilots"): damping on it fights motions the vehicle does not make.
+"Real autopilots"), and a vertical velocity that wanders against its height by 0.08 m/s rms:
+damping on either fights motions the vehicle does not make (kd 8 1/s turns 0.08 m/s into 0.6 N
+of false vertical thrust on the 1 kg SIH, 4 cm of height through kp 16 1/s^2).
 :class:`VelocityCheck` measures the agreement in flight, as the least-squares slope of the
 position's change over :data:`WINDOW_S` against the reported velocity's integral over the same
 window (1 when they agree), and as the rms of their difference (a velocity that wanders against
 the position at the right scale); :class:`PositionVelocity` is the position's derivative through a
 first-order low-pass (:data:`DERIVATIVE_CUTOFF_HZ`), the velocity the controller uses instead
-where the slope is outside :data:`AGREEMENT` or the difference above :data:`MAX_DISAGREEMENT_M_S`.
+where the slope is outside :data:`AGREEMENT` or the difference above :data:`MAX_DISAGREEMENT_M_S`,
+judged for the horizontal pair and the vertical axis apart (:data:`HORIZONTAL`, :data:`VERTICAL`).
 
 Pure: no I/O, no clock. NED, m and m/s; times in vehicle ms.
 """
@@ -44,13 +47,24 @@ DERIVATIVE_CUTOFF_HZ = 3.0
 where a millimetre of position noise becomes centimetres per second."""
 
 
-class VelocityCheck:
-    """The slope of the position's change against the reported velocity, horizontal axes."""
+HORIZONTAL = (0, 1)
+VERTICAL = (2,)
+"""The axes a :class:`VelocityCheck` judges together (NED indices). The horizontal pair and the
+vertical axis are judged apart: an estimator may fuse the two from different sensors (PX4's EKF2
+takes its height from the barometer and GPS, its horizontal position from GPS alone)."""
 
-    def __init__(self):
+
+class VelocityCheck:
+    """The slope of the position's change against the reported velocity on ``axes`` (default
+    the horizontal pair)."""
+
+    def __init__(self, axes: Sequence[int] = HORIZONTAL):
+        self.axes = tuple(int(a) for a in axes)
+        if not self.axes or any(a not in (0, 1, 2) for a in self.axes):
+            raise ValueError(f"VelocityCheck(): axes must be NED indices 0..2, got {axes!r}")
         self._start: tuple[int, np.ndarray] | None = None
         self._last: tuple[int, np.ndarray] | None = None  # the previous sample's time and velocity
-        self._vel_int = np.zeros(2)  # the velocity's integral over the open window (trapezoid), m
+        self._vel_int = np.zeros(len(self.axes))  # the velocity's integral over the open window (trapezoid), m
         self._dp: list[np.ndarray] = []
         self._vt: list[np.ndarray] = []
         self._span: list[float] = []
@@ -58,8 +72,8 @@ class VelocityCheck:
         self._disagreement: float | None = None
 
     def add(self, time_ms: int, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float]) -> None:
-        p = np.asarray(pos_ned_m[:2], dtype=float)
-        v = np.asarray(vel_ned_m_s[:2], dtype=float)
+        p = np.asarray([pos_ned_m[a] for a in self.axes], dtype=float)
+        v = np.asarray([vel_ned_m_s[a] for a in self.axes], dtype=float)
         if self._start is None:
             self._start = (time_ms, p)
             self._last = (time_ms, v)
@@ -76,7 +90,7 @@ class VelocityCheck:
             self._slope = self._fit()
             self._disagreement = self._rms_disagreement()
             self._start = (time_ms, p)
-            self._vel_int = np.zeros(2)
+            self._vel_int = np.zeros(len(self.axes))
 
     def slope(self) -> float | None:
         """Least-squares slope of the position's change on the velocity's, or None (too little)."""
@@ -133,4 +147,4 @@ class PositionVelocity:
         return self._vel.copy()
 
 
-__all__ = ["VelocityCheck", "PositionVelocity", "AGREEMENT", "WINDOW_S", "MIN_WINDOWS", "MAX_DISAGREEMENT_M_S"]
+__all__ = ["VelocityCheck", "PositionVelocity", "HORIZONTAL", "VERTICAL", "AGREEMENT", "WINDOW_S", "MIN_WINDOWS", "MAX_DISAGREEMENT_M_S"]

@@ -37,8 +37,10 @@ class FakeVehicle:
     def __init__(self, mass_kg=DEFAULT_MASS_KG, max_thrust_n=DEFAULT_MAX_THRUST_N, spawn_ned_m=(0.0, 0.0, 0.0),
                  band_force_ned_n=(0.0, 0.0, 0.0), band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True,
                  refuse_offboard=False, autopilot: str = "px4", position_after_setpoints: int = 0,
-                 report_prearm: bool = False, signing_key: bytes | None = None):
+                 report_prearm: bool = False, signing_key: bytes | None = None, velocity_error=None):
         self.mass_kg = mass_kg
+        # velocity_error(t_s) -> NED m/s added to the reported velocity (an estimator's wander)
+        self.velocity_error = velocity_error
         self.max_thrust_n = max_thrust_n
         self.pos = list(spawn_ned_m)
         self.vel = [0.0, 0.0, 0.0]
@@ -219,8 +221,9 @@ class FakeVehicle:
             if self.setpoints == 1:
                 c.send(mav.statustext_encode(mavlink2.MAV_SEVERITY_CRITICAL, b"PreArm: EKF3 waiting for GPS"))
             return
+        dv = self.velocity_error(self.t_ms / 1000.0) if self.velocity_error is not None else (0.0, 0.0, 0.0)
         c.send(mav.local_position_ned_encode(self.t_ms, self.pos[0], self.pos[1], self.pos[2],
-                                             self.vel[0], self.vel[1], self.vel[2]))
+                                             self.vel[0] + dv[0], self.vel[1] + dv[1], self.vel[2] + dv[2]))
 
 
 class FakeVehicleTransport:

@@ -71,3 +71,25 @@ def test_a_velocity_that_wanders_against_the_position_at_the_right_scale_is_refu
     good = VelocityCheck()
     fly(good, 1.0)
     assert good.disagreement() < 0.1 * MAX_DISAGREEMENT_M_S and good.agrees()
+
+
+def test_the_vertical_axis_is_judged_apart_from_the_horizontal():
+    # PX4 SIH's kind: a horizontal velocity that agrees, a vertical one that wanders against the
+    # height by 0.08 m/s (0.07 Hz) while the vehicle bobs 0.2 m/s at 0.2 Hz
+    horizontal, vertical = VelocityCheck(), VelocityCheck((2,))
+    for k in range(1000):
+        t = 0.02 * k
+        w = 2 * math.pi * 0.2
+        p = (0.3 / w * math.sin(w * t), 0.0, -2.0 + 0.2 / w * math.sin(w * t))
+        v = (0.3 * math.cos(w * t), 0.0, 0.2 * math.cos(w * t) + 0.08 * math.sin(2 * math.pi * 0.07 * t))
+        horizontal.add(20 * k, p, v)
+        vertical.add(20 * k, p, v)
+    assert horizontal.agrees() and horizontal.disagreement() < 0.1 * MAX_DISAGREEMENT_M_S
+    assert vertical.disagreement() > MAX_DISAGREEMENT_M_S and not vertical.agrees()
+
+
+def test_a_check_needs_real_axes():
+    with pytest.raises(ValueError, match="axes"):
+        VelocityCheck((3,))
+    with pytest.raises(ValueError, match="axes"):
+        VelocityCheck(())
