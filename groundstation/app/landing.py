@@ -31,7 +31,21 @@ its land detector triggers (RoundTripReference ``land_depth_m``)."""
 TOUCHDOWN_RAMP_S = 0.5
 """After the landing reference ends, the thrust is ramped from the last command to zero over this time."""
 TOUCHDOWN_TIMEOUT_S = 5.0
-"""Vehicle seconds after the landing reference within which the vehicle must report landed."""
+"""Vehicle seconds after the landing reference within which the thrust ramp starts, whatever the
+height reads."""
+RESTING_SPEED_M_S = 0.25
+"""Vertical speed below which the vehicle counts as not descending, m/s (PX4's land detector
+threshold LNDMC_Z_VEL_MAX, 0.25 m/s by default)."""
+RESTING_S = 1.0
+"""Vehicle seconds of not descending that count as resting: after the landing reference, while
+it asks for the ground below, the vehicle is on the ground however high its estimate puts it
+(PX4 SIH's height drifts by 0.3-0.5 m over a flight); at zero thrust, a vehicle that does not fall
+is carried by the ground (in the air it would fall 0.2 m/s every 20 ms)."""
+LAND_DETECT_WAIT_S = 3.0
+"""Vehicle seconds after the thrust ramp within which the autopilot must report landed: three
+times the land detectors' own time (PX4: three stages of LNDMC_TRIG_TIME / 3, 1 s in all;
+ArduCopter: LAND_DETECTOR_TRIGGER_SEC, 1 s). A vehicle resting at zero thrust that is not seen
+as landed by then is disarmed with force."""
 DISARM_TIMEOUT_S = 3.0
 """Seconds, of vehicle time and of wall time both, for the disarm to be acknowledged (or the
 heartbeat to say disarmed)."""
@@ -48,10 +62,12 @@ FORCE_DISARM_MAGIC = 21196.0
 
 
 class Touchdown:
-    """State of the touchdown stage: when the thrust ramp began, from which thrust, forced disarm."""
+    """State of the touchdown stage: when the thrust ramp began, from which thrust, since when
+    the vehicle has not descended, forced disarm."""
 
     def __init__(self):
         self.ramp_start_ms: int | None = None
+        self.resting_since_ms: int | None = None  # vehicle time from which |v_down| < RESTING_SPEED_M_S
         self.thrust_n = 0.0
         self.disarm_forced = False
         self.disarm_sent_ms = 0  # vehicle time of the last disarm command
@@ -64,32 +80,56 @@ def landing_ref(r: "FlightRunner", t: float) -> ReferenceSample:
     return ReferenceSample(t, "land", end.pos_ned_m, end.vel_ned_m_s, end.acc_ned_m_s2, end.yaw_rad)
 
 
+def _resting_s(td: Touchdown, s: TickSample, vel_ned_m_s) -> float:
+    """Vehicle seconds the vehicle has gone without descending (|v_down| < RESTING_SPEED_M_S)."""
+    if abs(float(vel_ned_m_s[2])) >= RESTING_SPEED_M_S:
+        td.resting_since_ms = None
+        return 0.0
+    if td.resting_since_ms is None:
+        td.resting_since_ms = s.time_ms
+    return (s.time_ms - td.resting_since_ms) / 1000.0
+
+
 def tick_touchdown(r: "FlightRunner", s: TickSample) -> None:
-    """After the landing reference: keep flying to the landing point until low, then ramp the
-    thrust to zero and wait for the vehicle to report landed; then disarm."""
+    """After the landing reference: keep flying to the landing point until low or resting (not
+    descending for RESTING_S: on the ground, whatever the height estimate says), then ramp the
+    thrust to zero and wait for the vehicle to report landed; then disarm. A vehicle that rests
+    at zero thrust but is not reported landed within LAND_DETECT_WAIT_S is disarmed with force."""
     t = r.ref_time_s(s)
     elapsed = (s.time_ms - r.stage_start_ms) / 1000.0
     height = r.height_m(s)
     ref = landing_ref(r, t)
     td = r.touchdown
     if td.ramp_start_ms is None:
-        if height > 3 * GROUND_CLEARANCE_M and elapsed < TOUCHDOWN_TIMEOUT_S:
+        resting = _resting_s(td, s, r.velocity(s)) >= RESTING_S
+        if height > 3 * GROUND_CLEARANCE_M and not resting and elapsed < TOUCHDOWN_TIMEOUT_S:
             r.control(s, t, ref, "land")  # not down yet
             return
         td.ramp_start_ms = s.time_ms
         td.thrust_n = r.sender.applied_thrust_n
-    fd_est, _ = r.estimate.update(s, height, r.velocity(s))
+        td.resting_since_ms = None  # from now on: resting at the ramp's thrust
+    vel = r.velocity(s)
+    fd_est, _ = r.estimate.update(s, height, vel)
     r.estimate.torque.update(s.tau_d_frd_nm)
-    ramp = max(0.0, 1.0 - (s.time_ms - td.ramp_start_ms) / 1000.0 / TOUCHDOWN_RAMP_S)
+    since_ramp_s = (s.time_ms - td.ramp_start_ms) / 1000.0
+    ramp = max(0.0, 1.0 - since_ramp_s / TOUCHDOWN_RAMP_S)
+    # resting counts from the ramp's end: a vehicle at zero thrust that does not fall
+    resting_s = _resting_s(td, s, vel) if ramp == 0.0 else 0.0
+    if ramp > 0.0:
+        td.resting_since_ms = None
     vehicle = r.session.vehicle
     if vehicle.heartbeats > r.hb_mark and not vehicle.armed:
         r.stage = "done"  # the autopilot disarmed by itself after touchdown
-    elif ramp == 0.0 and (r.telemetry.landed or elapsed > TOUCHDOWN_TIMEOUT_S + TOUCHDOWN_RAMP_S):
-        force = not r.telemetry.landed and height < GROUND_CLEARANCE_M
+    elif ramp == 0.0 and (r.telemetry.landed or since_ramp_s > TOUCHDOWN_RAMP_S + LAND_DETECT_WAIT_S):
+        on_ground = height < GROUND_CLEARANCE_M or resting_s >= RESTING_S
+        force = not r.telemetry.landed and on_ground
         if not r.telemetry.landed and not force:
             raise Abort(f"no landing detected {elapsed:.1f} s after the landing reference ended "
-                        f"(height {height:.2f} m)")
+                        f"(height {height:.2f} m, vertical speed {float(vel[2]):.2f} m/s)")
         td.disarm_forced = force
+        if force:
+            r._warn(f"disarmed with force: the vehicle was not reported landed {since_ramp_s:.1f} s after its thrust "
+                    f"was ramped to zero (height {height:.2f} m, not descending for {resting_s:.1f} s)")
         r.start_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, FORCE_DISARM_MAGIC if force else 0.0)
         td.disarm_sent_ms = s.time_ms
         td.disarm_wall_s = time.monotonic()

@@ -170,6 +170,7 @@ class FlightRunner:
         self.velocity_check = VelocityCheck(HORIZONTAL)
         self.vertical_velocity_check = VelocityCheck(VERTICAL)
         self.position_velocity = PositionVelocity()
+        self._velocity_tick: tuple[TickSample, tuple] | None = None  # this tick's sample and velocity
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -384,7 +385,14 @@ class FlightRunner:
         """The velocity this tick flies on: per axis group (horizontal, vertical), the vehicle's, or
         its position's derivative where the two disagree (method.velocity). The controller damps
         on it, and the estimate differentiates it (the accelerometer bias) and starts its observer
-        from it."""
+        from it. Once per tick: a second call for the same tick returns the first answer."""
+        if self._velocity_tick is not None and self._velocity_tick[0] is s:
+            return self._velocity_tick[1]
+        vel = self._trusted_velocity(s)
+        self._velocity_tick = (s, vel)
+        return vel
+
+    def _trusted_velocity(self, s: TickSample):
         self.velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
         self.vertical_velocity_check.add(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)
         derived = self.position_velocity.update(s.time_ms, s.pos_ned_m, s.vel_ned_m_s)

@@ -37,10 +37,18 @@ class FakeVehicle:
     def __init__(self, mass_kg=DEFAULT_MASS_KG, max_thrust_n=DEFAULT_MAX_THRUST_N, spawn_ned_m=(0.0, 0.0, 0.0),
                  band_force_ned_n=(0.0, 0.0, 0.0), band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True,
                  refuse_offboard=False, autopilot: str = "px4", position_after_setpoints: int = 0,
-                 report_prearm: bool = False, signing_key: bytes | None = None, velocity_error=None):
+                 report_prearm: bool = False, signing_key: bytes | None = None, velocity_error=None,
+                 height_error=None, land_detect_s: float = 0.0, land_detector: bool = True):
         self.mass_kg = mass_kg
         # velocity_error(t_s) -> NED m/s added to the reported velocity (an estimator's wander)
         self.velocity_error = velocity_error
+        # height_error(t_s) -> m added to the reported down position (an estimate that drifts)
+        self.height_error = height_error
+        # a land detector like PX4's: on the floor at low thrust (< 30 % of hover) for land_detect_s;
+        # land_detector False: never reports ON_GROUND (and refuses a disarm without force)
+        self.land_detect_s = land_detect_s
+        self.land_detector = land_detector
+        self._low_on_floor_ms = 0
         self.max_thrust_n = max_thrust_n
         self.pos = list(spawn_ned_m)
         self.vel = [0.0, 0.0, 0.0]
@@ -79,8 +87,13 @@ class FakeVehicle:
         self._heartbeat_due = True
 
     @property
-    def landed(self) -> bool:
+    def on_floor(self) -> bool:
         return self.pos[2] >= -1e-6 and abs(self.vel[2]) < 1e-3
+
+    @property
+    def landed(self) -> bool:
+        """What the land detector reports."""
+        return self.land_detector and self.on_floor and self._low_on_floor_ms >= 1000.0 * self.land_detect_s
 
     def disturbance(self):
         if abs(self.pos[1] - self.band_center_e_m) < self.band_half_width_m and self.pos[2] < -0.2:
@@ -173,6 +186,8 @@ class FakeVehicle:
                     self.armed = False
                     self._heartbeat_due = True
         self.t_ms += 20
+        low = thrust < 0.3 * self.mass_kg * G
+        self._low_on_floor_ms = self._low_on_floor_ms + 20 if (self.on_floor and low) else 0
         self._last_thrust = thrust
         self._last_fd = fd
         self.send_bundle()
@@ -222,7 +237,8 @@ class FakeVehicle:
                 c.send(mav.statustext_encode(mavlink2.MAV_SEVERITY_CRITICAL, b"PreArm: EKF3 waiting for GPS"))
             return
         dv = self.velocity_error(self.t_ms / 1000.0) if self.velocity_error is not None else (0.0, 0.0, 0.0)
-        c.send(mav.local_position_ned_encode(self.t_ms, self.pos[0], self.pos[1], self.pos[2],
+        dz = self.height_error(self.t_ms / 1000.0) if self.height_error is not None else 0.0
+        c.send(mav.local_position_ned_encode(self.t_ms, self.pos[0], self.pos[1], self.pos[2] + dz,
                                              self.vel[0] + dv[0], self.vel[1] + dv[1], self.vel[2] + dv[2]))
 
 

@@ -433,3 +433,48 @@ def test_a_vertical_velocity_that_wanders_is_replaced_and_the_horizontal_kept(tm
     good, _ = run(tmp_path, mission(**{"return.mode": "baseline"}), name="good")
     lag = good.report["response_lag"]
     assert lag["vertical_velocity_source"] == "vehicle" and lag["velocity_source"] == "vehicle"
+
+
+def _drifting_height(t_s):
+    # PX4 SIH's kind: the height estimate drifts up 0.3 m over the flight, so the vehicle on the
+    # ground reads 0.3 m above its start
+    return -0.3 * min(1.0, t_s / 10.0)
+
+
+def test_a_vehicle_on_the_ground_above_its_height_estimate_lands_normally(tmp_path):
+    # its land detector wants 1 s at low thrust (PX4's LNDMC_TRIG_TIME); the touchdown starts the
+    # thrust ramp once the vehicle rests, not after the touchdown timeout
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), height_error=_drifting_height, land_detect_s=1.0)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
+    assert not result.aborted, result.abort_reason
+    assert not vehicle.armed
+    assert not any("with force" in w for w in result.report["warnings"])
+
+
+def test_a_resting_vehicle_that_is_never_reported_landed_is_disarmed_with_force_and_said_so(tmp_path):
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), height_error=_drifting_height, land_detector=False)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
+    assert not result.aborted, result.abort_reason
+    assert not vehicle.armed
+    assert any("disarmed with force" in w and "not descending" in w for w in result.report["warnings"])
+
+
+def test_a_vehicle_that_is_not_resting_is_not_disarmed(tmp_path):
+    # after the landing reference its estimate jumps 3 m up and then sinks at 0.3 m/s, velocity
+    # and position agreeing: by all it reports the vehicle is still descending, high above its
+    # start, and never landed. It must not be disarmed with force; the flight aborts naming the
+    # height and the speed instead.
+    end_s = 16.0  # the fake mission's reference ends here (take-off 5.8 s, legs, landing 2.5 s)
+
+    def height(t_s):
+        return 0.0 if t_s < end_s + 0.5 else -3.0 + 0.3 * (t_s - end_s - 0.5)
+
+    def sinking(t_s):
+        return (0.0, 0.0, 0.3 if t_s >= end_s + 0.5 else 0.0)
+
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), height_error=height, land_detector=False,
+                          velocity_error=sinking)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
+    assert result.aborted and "no landing detected" in result.abort_reason, result.abort_reason
+    assert "vertical speed 0.30 m/s" in result.abort_reason
+    assert not any("with force" in w for w in result.report["warnings"])
