@@ -79,6 +79,8 @@ class VehicleSpec:
     max_thrust_n: float = control.DEFAULT_MAX_THRUST_TOTAL_N  # normalized thrust = thrust_n / max_thrust_n
     motor_time_constant_s: float | None = None  # None: the vehicle's VEH_MOT_TAU_S, else the method's default
     rotor_drag_1_s: float | None = None  # 1/s; None: the autopilot's drag parameter (profile), else 0
+    # measure the thrust scale in the hover at A and apply it (method.hover); False: the model as given
+    thrust_scale: bool = True
 
 
 @dataclass(frozen=True)

@@ -159,6 +159,7 @@ _VEHICLE = Record(VehicleSpec, {
     "max_thrust_n": Number(gt=0.0),
     "motor_time_constant_s": Nullable(Number(ge=0.0, lt=MAX_LAG_S)),
     "rotor_drag_1_s": Nullable(Number(ge=0.0, le=ROTOR_DRAG_MAX_1_S)),
+    "thrust_scale": _flag,
 })
 _SITL_RECORD = Record(SitlSpec, {"world": Text(), "seed": Integer(ge=0), "link_loss": Number(ge=0.0, lt=1.0),
                                  "link_delay_ms": Number(ge=0.0), "link_jitter_ms": Number(ge=0.0),

@@ -282,6 +282,7 @@ class FlightFacts:
     # the observer's accelerometer noise at the return's start, m/s^2 per sample, NED (measured, floor)
     accel_noise_m_s2: tuple[tuple[float, float, float], float] | None = None
     setpoint_timing: dict | None = None  # SetpointTiming.as_dict()
+    thrust_scale: dict | None = None  # method.hover.HoverThrustScale.as_dict()
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -323,7 +324,8 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                       "accel_noise_floor_m_s2": (facts.accel_noise_m_s2[1] if facts.accel_noise_m_s2 else None)},
         "vehicle": {"mass_kg": mission.vehicle.mass_kg, "max_thrust_n": mission.vehicle.max_thrust_n,
                     "motor_time_constant_s": facts.motor_time_constant_s,
-                    "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source},
+                    "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source,
+                    "thrust_scale": facts.thrust_scale},
         "response_lag": facts.response_lag,
         "setpoint_timing": facts.setpoint_timing,
         "ticks": facts.ticks,

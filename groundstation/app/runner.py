@@ -49,6 +49,7 @@ from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, V
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
 from groundstation.method.frames import euler_to_quat
+from groundstation.method.hover import WINDOW_S as HOVER_WINDOW_S, HoverThrustScale
 from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
@@ -167,6 +168,7 @@ class FlightRunner:
         self.timing = VehicleTiming(TICK_S, DEFAULT_ACC_LEAD_S, mission.controller.acc_lead_s, mission.map.lookahead_s)
         telemetry.on_setpoint_echo = self.timing.uplink.echo
         self._phase = ""  # the reference's phase at the last tick flown
+        self.hover = HoverThrustScale(v.mass_kg, estimation.GRAVITY_M_S2) if v.thrust_scale else None
         self.velocity_check = VelocityCheck(HORIZONTAL)
         self.vertical_velocity_check = VelocityCheck(VERTICAL)
         self.position_velocity = PositionVelocity()
@@ -314,6 +316,10 @@ class FlightRunner:
         ref = self.reference.sample(t, self.timing.leads.acc_lead_s, c.vertical_acc_lead_s)
         if ref.phase != self._phase:
             self._phase = ref.phase
+            if ref.phase == "outbound" and self.hover is not None:
+                # the hover that ended the take-off: the vehicle's thrust against the model's (method.hover)
+                self.sender.thrust_scale = self.hover.finish()
+                self.say(f"thrust scale: {self.hover.reason}")
             if ref.phase == "return" and self.timing.start_return():
                 # the vehicle's own lag, from the take-off, the outbound and the hold, for the
                 # return (method.response); the reference again with it
@@ -367,6 +373,8 @@ class FlightRunner:
         self.send(cmd.q_wxyz, cmd.thrust_n, s.time_ms)
         if flying and self.estimate.airborne:
             self.timing.leads.add(cmd.q_wxyz, s.q_wxyz)
+            if phase == "takeoff" and self.hover is not None and t >= self._takeoff_end_s - HOVER_WINDOW_S:
+                self.hover.add(t, self.sender.applied_thrust_n, s.q_wxyz, vel)
 
         if phase == "outbound" and flying:
             self.files.record(t, s.pos_ned_m, vel, fd_est, tau_filt)
@@ -446,6 +454,10 @@ class FlightRunner:
         # "done": the landing's disarm was acknowledged (or the heartbeat said so); landing.py
         return self.publisher.final(self.aborted, self.abort_reason, self.warnings, disarmed=self.stage == "done")
 
+    @property
+    def _takeoff_end_s(self) -> float:
+        return self.reference.phase_times["takeoff"][1]
+
     def _velocity_facts(self) -> dict:
         """report.json's verdicts of the velocity checks: horizontal (``velocity_*``, as before the
         vertical one existed) and vertical (``vertical_velocity_*``)."""
@@ -465,4 +477,5 @@ class FlightRunner:
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
                                   response_lag=dict(self.timing.as_dict(), **self._velocity_facts()),
-                                  setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings))
+                                  setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
+                                  thrust_scale=self.hover.as_dict() if self.hover is not None else None)

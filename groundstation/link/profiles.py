@@ -232,6 +232,8 @@ class AttitudeSetpointSender:
         self.session = session
         self.profile = profile
         self.max_thrust_n = float(max_thrust_n)
+        # every thrust is sent times this (method.hover: the vehicle's thrust against the model's)
+        self.thrust_scale = 1.0
         self.sent = 0
         self.last_q_wxyz: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
         self.last_thrust_n = 0.0
@@ -249,7 +251,7 @@ class AttitudeSetpointSender:
         if norm < 0.5:
             raise SetpointError(f"degenerate quaternion q={q_wxyz!r}")
         q = (w / norm, x / norm, y / norm, z / norm)
-        thrust_norm = self.profile.thrust_norm(thrust_n, self.max_thrust_n)
+        thrust_norm = self.profile.thrust_norm(thrust_n * self.thrust_scale, self.max_thrust_n)
         session = self.session
         msg = session.mav.set_attitude_target_encode(
             time_boot_ms=int(time_boot_ms) & 0xFFFFFFFF,
@@ -275,5 +277,6 @@ class AttitudeSetpointSender:
 
     @property
     def applied_thrust_n(self) -> float:
-        """The collective thrust (N) the vehicle was last told, after normalization and clipping."""
-        return self.last_thrust_norm * self.max_thrust_n
+        """The collective thrust (N, in the model's units: before :attr:`thrust_scale`) the vehicle
+        was last told, after normalization and clipping."""
+        return self.last_thrust_norm * self.max_thrust_n / self.thrust_scale

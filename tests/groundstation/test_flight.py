@@ -478,3 +478,22 @@ def test_a_vehicle_that_is_not_resting_is_not_disarmed(tmp_path):
     assert result.aborted and "no landing detected" in result.abort_reason, result.abort_reason
     assert "vertical speed 0.30 m/s" in result.abort_reason
     assert not any("with force" in w for w in result.report["warnings"])
+
+
+def test_the_hover_at_a_measures_the_vehicles_thrust_scale_and_applies_it(tmp_path, flown):
+    # the fake's motors are 10 % stronger than the mission says: it hovers on 1/1.1 of the model's
+    # thrust, and the flight scales every thrust by that from the outbound on
+    strong = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), max_thrust_n=1.1 * 4.6)
+    result, _ = run(tmp_path, mission(), vehicle=strong)
+    ts = result.report["vehicle"]["thrust_scale"]
+    assert ts["adopted"] and ts["measured"] == pytest.approx(1 / 1.1, rel=0.01) and ts["applied"] == ts["measured"]
+    # sent after the take-off: the normalized thrust of a hover is the true vehicle's m g / max
+    rs = rows(result.run_dir)
+    hold = [float(r["thrust_cmd_n"]) for r in rs if r["phase"] == "hold"]
+    assert np.mean(hold) == pytest.approx(0.154 * 9.81, rel=0.01)  # in the model's units, m g
+    # the right vehicle: measured 1 and left alone
+    right = flown[0].report["vehicle"]["thrust_scale"]
+    assert not right["adopted"] and right["measured"] == pytest.approx(1.0, abs=0.01) and right["applied"] == 1.0
+    off, _ = run(tmp_path, mission(**{"vehicle.thrust_scale": False}), vehicle=FakeVehicle(
+        spawn_ned_m=(0.0, -0.5, 0.0), max_thrust_n=1.1 * 4.6), name="off")
+    assert off.report["vehicle"]["thrust_scale"] is None
