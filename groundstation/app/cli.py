@@ -116,10 +116,18 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "first; a DIR without experiment.json refuses)")
     exp.add_argument("--no-slow-comparison", action="store_true",
                      help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
+    exp.add_argument("--jobs", type=_positive_int, default=default_jobs(), metavar="N",
+                     help="flights in the air at once, each in its own process with its own SITL (default: the "
+                          f"number of cores, {default_jobs()} here); the figures are those of --jobs 1")
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
     exp.add_argument("--no-plots", action="store_true", help="no experiment plots")
     exp.set_defaults(func=_experiment)
     return parser
+
+
+def default_jobs() -> int:
+    """``--jobs`` by default: the machine's cores (``os.cpu_count()``, 1 where it is unknown)."""
+    return os.cpu_count() or 1
 
 
 def _variant_list(text: str) -> tuple[str, ...]:
@@ -284,7 +292,7 @@ def _experiment(args: argparse.Namespace) -> int:
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
         first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
         flight_plots=args.flight_plots, draw_plots=None if args.no_plots else experiment_plots.write_plots,
-        console=console)
+        console=console, jobs=args.jobs)
     try:
         result = experiment.run_experiment(mission, options)
     except experiment.ExperimentInterrupted as exc:

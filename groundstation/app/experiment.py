@@ -35,14 +35,18 @@ tables, and ``experiment_plots`` draws the pictures; it imports from those two, 
 module, and ``gcs experiment`` hands its ``write_plots`` in as ``ExperimentOptions.draw_plots``.
 The public names of all three are importable from here.
 
-Flights run one after the other (a SITL and a ground station per flight take the machine's two
-cores), each SITL on its own free ports (``flight.fly`` chooses them).
+Flights run one after the other in this process (``jobs`` 1), or up to ``jobs`` at once in
+worker processes (``experiment_pool``), each with its own SITL on its own free ports
+(``flight.fly`` chooses them). In lockstep a flight is a function of its mission and seed, so the
+flights, and with them experiment.json's figures, are the same either way; the outcomes are
+kept in the plan's order, whatever order the flights finish in.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +55,7 @@ from typing import Sequence
 from groundstation.app import runlog
 from groundstation.app.atomic import write_json_atomic
 from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
+from groundstation.app.experiment_pool import FlightJob, FlightNotFlown, FlightSummary, fly_job, make_pool, signal_number
 from groundstation.app.experiment_figures import (TIME_MATCH_S, build_experiment_json, print_summary, reduction_pct,
                                                   reduction_words, summary_stats, wind_rmse_m)
 from groundstation.app.experiment_plan import (DEFAULT_FIRST_SEED, DEFAULT_REPEATS, DEFAULT_VARIANTS, SLOW_VARIANTS,
@@ -78,12 +83,6 @@ class ExperimentResult:
 
 
 # -- running -----------------------------------------------------------------------------------
-class _NullDisplay:
-    def start(self) -> None: ...
-    def update(self, status) -> None: ...
-    def stop(self, final=None) -> None: ...
-
-
 EXPERIMENT_FILE = "experiment.json"
 
 
@@ -110,35 +109,43 @@ def make_out_dir(mission: Mission, options: ExperimentOptions) -> Path:
 
 
 def fly_one(plan: FlightPlan, options: ExperimentOptions, console) -> FlightOutcome:
-    """Fly one planned flight and read back its flight.csv."""
-    from groundstation.app.flight import FlyOptions, fly
+    """Fly one planned flight in this process and read back its flight.csv."""
+    return read_outcome(plan, fly_job(_job(plan, options), console))
 
-    fly_fn = options.fly or fly
-    fo = FlyOptions(sitl=options.sitl, lockstep=options.lockstep, out_dir=plan.run_dir, dashboard=False,
-                    write_plots=options.flight_plots, console=console, display=_NullDisplay(), quiet=True,
-                    sitl_command=options.sitl_command)
-    result = fly_fn(plan.mission, fo)
+
+def _job(plan: FlightPlan, options: ExperimentOptions) -> FlightJob:
+    return FlightJob(plan, sitl=options.sitl, lockstep=options.lockstep, flight_plots=options.flight_plots,
+                     sitl_command=options.sitl_command, fly=options.fly)
+
+
+def read_outcome(plan: FlightPlan, summary: FlightSummary) -> FlightOutcome:
+    """A flown flight's outcome: its summary and the leg RMSEs from its flight.csv (read here,
+    whichever process flew it, so the figures are computed one way)."""
     table = None
     legs: dict = {}
-    csv_path = Path(result.run_dir) / "flight.csv"
+    csv_path = Path(summary.run_dir) / "flight.csv"
     try:
         table = runlog.read_flight_csv(csv_path)
         speeds = {"outbound": plan.mission.outbound.speed_m_s, "return": plan.mission.return_leg.speed_m_s}
         legs = {leg: m.rmse_m for leg, m in runlog.leg_metrics(table, speeds).items()}
     except runlog.RunFileError:
         table = None
-    report = result.report if isinstance(getattr(result, "report", None), dict) else {}
-    drag = (report.get("vehicle") or {}).get("rotor_drag_1_s")
-    return FlightOutcome(plan, bool(result.aborted), result.abort_reason, legs, float(result.vehicle_time_s),
-                         float(result.wall_time_s), table, drag)
+    return FlightOutcome(plan, summary.aborted, summary.abort_reason, legs, summary.vehicle_time_s,
+                         summary.wall_time_s, table, summary.rotor_drag_1_s)
 
 
 def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOptions(),
                    argv: Sequence[str] | None = None) -> ExperimentResult:
     """Fly every planned flight, write experiment.json and the plots; returns the result.
 
-    Raises ExperimentError (a twin whose ticks do not line up), and whatever ``flight.fly``
-    raises for a flight that cannot start (NoLinkError, LinkError, SitlError).
+    With ``options.jobs`` > 1 (or a given ``options.pool``) up to that many flights are in the
+    air at once, each in a worker process with its own SITL; the outcomes are put back in the
+    plan's order, so experiment.json is what a serial run writes (module docstring).
+
+    Raises ExperimentError (a twin whose ticks do not line up), ExperimentInterrupted (Ctrl-C,
+    SIGTERM, SIGHUP: the flights in the air landed, experiment.json holds what was flown), and
+    whatever ``flight.fly`` raises for a flight that cannot start (NoLinkError, LinkError,
+    SitlError; the other flights in the air land first).
     """
     from rich.console import Console
 
@@ -157,6 +164,8 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
                               f"{','.join(options.variants) or 'nothing'}")
     if options.repeats < 1:
         raise ExperimentError(f"--repeats: must be >= 1, got {options.repeats}")
+    if isinstance(options.jobs, bool) or not isinstance(options.jobs, int) or options.jobs < 1:
+        raise ExperimentError(f"--jobs: must be an integer >= 1, got {options.jobs!r}")
     out_dir = make_out_dir(mission, options)
     if options.slow_comparison:
         write_slow_mission_file(mission, out_dir / "slow" / f"{slow_mission(mission).name}.yaml")
@@ -165,48 +174,101 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
         say("warning: without --lockstep a flight and its still-air twin may not tick in step; the wind-induced "
             "figures then stop the experiment with an error")
     n_variants, n_repeats = len(options.variants), options.repeats
+    pool = options.pool if options.pool is not None else make_pool(options.jobs, console)
+    in_parallel = f", {pool.jobs} at a time" if pool.jobs > 1 else ""
     say(f"experiment {mission.name}: {len(plans)} flights ({n_variants} variant{'s' if n_variants > 1 else ''} x "
         f"{n_repeats} repeat{'s' if n_repeats > 1 else ''}, each with its still-air twin{', plus the slow comparison' if options.slow_comparison else ''}) "
-        f"in {out_dir}")
-    outcomes: list[FlightOutcome] = []
+        f"in {out_dir}{in_parallel}")
     wall0 = time.monotonic()
-    stopped: str | None = None
+    flown: dict[int, FlightOutcome] = {}
+
+    def outcomes() -> list[FlightOutcome]:  # in the plan's order, whatever order they finished in
+        return [flown[i] for i in sorted(flown)]
+
     try:
-        for i, plan in enumerate(plans, 1):
-            t0 = time.monotonic()
-            outcome = fly_one(plan, options, console)
-            outcomes.append(outcome)
-            ret = outcome.legs_rmse_m.get("return")
-            status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
-                f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
-            say(f"[{i}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: {status} "
-                f"({time.monotonic() - t0:.1f} s)")
-            if outcome.aborted and (outcome.abort_reason or "").startswith(INTERRUPTED_PREFIX):
-                stopped = outcome.abort_reason  # Ctrl-C or a stop signal; the flight landed; fly no more
-                break
-    except KeyboardInterrupt as exc:
-        stopped = interrupt_reason(exc)
+        stopped, error = _fly_all(plans, options, pool, flown, say)
     except BaseException as exc:
-        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv,
+        _write_partial(mission, options, outcomes(), out_dir, time.monotonic() - wall0, argv,
                        f"{type(exc).__name__}: {exc}")
         raise
+    finally:
+        if options.pool is None:
+            pool.close()
+    if error is not None:
+        _write_partial(mission, options, outcomes(), out_dir, time.monotonic() - wall0, argv,
+                       f"{type(error).__name__}: {error}")
+        raise error
     if stopped is not None:
-        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, stopped)
-        raise ExperimentInterrupted(f"{stopped} after {len(outcomes)} of {len(plans)} flights; what was flown is in "
+        _write_partial(mission, options, outcomes(), out_dir, time.monotonic() - wall0, argv, stopped)
+        raise ExperimentInterrupted(f"{stopped} after {len(flown)} of {len(plans)} flights; what was flown is in "
                                     f"{out_dir / 'experiment.json'}")
     try:
-        data = build_experiment_json(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv)
+        data = build_experiment_json(mission, options, outcomes(), out_dir, time.monotonic() - wall0, argv)
     except ExperimentError as exc:  # e.g. a twin whose ticks do not line up: say so in the file too
-        _write_partial(mission, options, outcomes, out_dir, time.monotonic() - wall0, argv, str(exc))
+        _write_partial(mission, options, outcomes(), out_dir, time.monotonic() - wall0, argv, str(exc))
         raise
     write_json_atomic(out_dir / EXPERIMENT_FILE, data)
     plots: list[Path] = []
     if options.draw_plots is not None:
         try:
-            plots = list(options.draw_plots(out_dir, data, outcomes))
+            plots = list(options.draw_plots(out_dir, data, outcomes()))
         except Exception as exc:  # a picture must never cost the figures
             say(f"warning: plots not drawn: {type(exc).__name__}: {exc}")
-    return ExperimentResult(out_dir, data, outcomes, plots)
+    return ExperimentResult(out_dir, data, outcomes(), plots)
+
+
+def _fly_all(plans: Sequence[FlightPlan], options: ExperimentOptions, pool, flown: dict, say
+             ) -> tuple[str | None, BaseException | None]:
+    """Fly ``plans`` in ``pool``, at most ``pool.jobs`` at once, filling ``flown`` (plan index ->
+    outcome); returns (why it stopped early or None, the error that stopped it or None).
+
+    A stop (Ctrl-C, SIGTERM, SIGHUP here, or a flight that reports one) or an error ends the
+    submitting; the flights in the air are interrupted (they land) and waited for, and each
+    further stop is passed on to them (it interrupts their landing, as a second Ctrl-C does)."""
+    pending = list(enumerate(plans))
+    running: dict = {}  # handle -> (plan index, plan, wall start)
+    stopped: str | None = None
+    error: BaseException | None = None
+
+    def halt(signum: int) -> None:
+        pending.clear()
+        pool.interrupt(signum)
+
+    while pending or running:
+        try:
+            while pending and len(running) < pool.jobs:
+                i, plan = pending.pop(0)
+                running[pool.submit(_job(plan, options))] = (i, plan, time.monotonic())
+            for handle in pool.wait(list(running)):
+                i, plan, t0 = running.pop(handle)
+                try:
+                    summary = pool.result(handle)
+                except Exception as exc:  # noqa: BLE001 - a flight that could not start: land the others, then raise
+                    if error is None:
+                        error = exc
+                        halt(signal.SIGTERM)
+                    continue
+                if isinstance(summary, FlightNotFlown):
+                    if stopped is None and error is None:
+                        stopped = summary.reason
+                        halt(signal.SIGINT)
+                    continue
+                outcome = read_outcome(plan, summary)
+                flown[i] = outcome
+                ret = outcome.legs_rmse_m.get("return")
+                status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
+                    f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
+                say(f"[{len(flown)}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: "
+                    f"{status} ({time.monotonic() - t0:.1f} s)")
+                if options.on_flight is not None:
+                    options.on_flight(len(flown), len(plans), outcome)
+                if outcome.aborted and (outcome.abort_reason or "").startswith(INTERRUPTED_PREFIX) and stopped is None:
+                    stopped = outcome.abort_reason  # Ctrl-C or a stop signal; the flight landed; fly no more
+                    halt(signal.SIGINT)
+        except KeyboardInterrupt as exc:
+            stopped = stopped or interrupt_reason(exc)
+            halt(signal_number(exc))
+    return stopped, error
 
 
 def _write_partial(mission: Mission, options: ExperimentOptions, outcomes: Sequence[FlightOutcome], out_dir: Path,
@@ -229,5 +291,5 @@ def _write_partial(mission: Mission, options: ExperimentOptions, outcomes: Seque
 __all__ = ["ExperimentOptions", "ExperimentResult", "ExperimentError", "ExperimentInterrupted", "TickMismatchError",
            "FlightPlan", "FlightOutcome", "run_experiment", "plan_flights", "wind_rmse_m", "summary_stats",
            "reduction_pct", "reduction_words", "build_experiment_json", "print_summary", "slow_mission",
-           "world_dir_name", "write_slow_mission_file", "make_out_dir", "fly_one", "STILL_WORLD", "SLOW_VARIANTS",
+           "world_dir_name", "write_slow_mission_file", "make_out_dir", "fly_one", "read_outcome", "STILL_WORLD", "SLOW_VARIANTS",
            "TIME_MATCH_S", "DEFAULT_VARIANTS", "DEFAULT_REPEATS", "DEFAULT_FIRST_SEED", "INTERRUPTED_PREFIX"]

@@ -82,6 +82,14 @@ class ExperimentOptions:
     quiet: bool = False
     fly: Callable | None = None  # flight.fly by default; tests may pass another with the same signature
     sitl_command: tuple[str, ...] | None = None
+    jobs: int = 1
+    """Flights in the air at once (``gcs experiment --jobs``): 1 flies them one after another in
+    this process, more in as many worker processes (``experiment_pool``); the figures are the same."""
+    pool: Any = None
+    """A pool to fly in (``experiment_pool``; a sweep hands one to all its points), made and closed
+    by ``run_experiment`` when None."""
+    on_flight: Callable[[int, int, "FlightOutcome"], None] | None = None
+    """Called after each flight as ``on_flight(done, total, outcome)`` (a sweep's progress)."""
 
 
 def slow_mission(mission: Mission) -> Mission:

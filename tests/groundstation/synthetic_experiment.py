@@ -86,3 +86,54 @@ class FakeFly:
 def expected_return_rmse(mode: str, seed: int, slow: bool = False) -> float:
     w = WIND_E_M[mode] * (1 + seed / 10) * (0.5 if slow else 1.0)
     return math.hypot(STILL_X_M[mode], w)
+
+
+class FailingFly(FakeFly):
+    """FakeFly, but the flight ``fail`` = (world, variant, seed) raises NoLinkError as ``flight.fly``
+    does when no vehicle answers (an exception that does not unpickle by its args alone)."""
+
+    def __init__(self, fail, **kwargs):
+        super().__init__(**kwargs)
+        self.fail = fail
+
+    def __call__(self, mission, options):
+        from groundstation.link.session import NoLinkError
+
+        if (mission.sitl.world, mission.return_leg.mode, mission.sitl.seed) == self.fail:
+            raise NoLinkError("udpin:127.0.0.1:1", 0.5, "no such vehicle")
+        return super().__call__(mission, options)
+
+
+class BlockingFly(FakeFly):
+    """FakeFly, but each flight in ``block`` (a set of (world, variant, seed)) writes a file
+    ``<marker_dir>/<world>-<variant>-<seed>`` once it is in the air and then flies until it is
+    interrupted (KeyboardInterrupt, as ``stop_signals`` raises it), when it "lands" as
+    ``runner.FlightRunner`` does: its log is written and it returns aborted with the interrupt's
+    reason. A flight that no signal reaches gives up after ``BLOCK_LIMIT_S`` and returns
+    aborted with "never interrupted" (so a test that fails does not hang)."""
+
+    BLOCK_LIMIT_S = 60.0
+
+    def __init__(self, block, marker_dir, **kwargs):
+        super().__init__(**kwargs)
+        self.block = set(block)
+        self.marker_dir = Path(marker_dir)
+
+    def __call__(self, mission, options):
+        import time
+
+        from groundstation.app.stop_signals import interrupt_reason
+
+        key = (mission.sitl.world, mission.return_leg.mode, mission.sitl.seed)
+        if key not in self.block:
+            return super().__call__(mission, options)
+        (self.marker_dir / "-".join(map(str, key))).write_text("in the air")
+        reason = "never interrupted"
+        try:
+            deadline = time.monotonic() + self.BLOCK_LIMIT_S
+            while time.monotonic() < deadline:
+                time.sleep(0.01)
+        except KeyboardInterrupt as exc:
+            reason = interrupt_reason(exc)
+        result = super().__call__(mission, options)
+        return _FakeResult(result.run_dir, {}, True, reason, 1.0, 0.1, 31)

@@ -24,9 +24,9 @@ RUN_FILES = ("flight.csv", "map.npz", "report.json", "telemetry.tlog")
 
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory, gcs):
-    """The short mission, 2 repeats, every variant, with the slow comparison: 24 flights."""
+    """The short mission, 2 repeats, every variant, with the slow comparison: 24 flights, two at a time."""
     out = tmp_path_factory.mktemp("short_experiment")
-    proc = gcs("experiment", str(SHORT), "--sitl", "--lockstep", "--repeats", "2", "--out", str(out))
+    proc = gcs("experiment", str(SHORT), "--sitl", "--lockstep", "--repeats", "2", "--jobs", "2", "--out", str(out))
     assert proc.returncode == 0, proc.stderr + proc.stdout[-2000:]
     return out, json.loads((out / "experiment.json").read_text()), proc.stdout
 
@@ -104,6 +104,24 @@ def test_same_command_twice_gives_the_same_figures(short_run, tmp_path, gcs):
     for key in FIGURES:
         assert runs[0][key]["values"] == runs[1][key]["values"]
         assert runs[0][key]["values"][0] == short_run[1]["variants"]["map"][key]["values"][0]
+
+
+def test_one_job_flies_what_two_jobs_flew(short_run, tmp_path, gcs):
+    """--jobs 1 and --jobs 2 fly the same flights: byte-identical flight.csv, the same figures."""
+    out2, data2, _ = short_run
+    out1 = tmp_path / "one"
+    proc = gcs("experiment", str(SHORT), "--sitl", "--lockstep", "--variants", "baseline,map", "--repeats", "1",
+               "--no-slow-comparison", "--no-plots", "--jobs", "1", "--out", str(out1))
+    assert proc.returncode == 0, proc.stderr
+    data1 = json.loads((out1 / "experiment.json").read_text())
+    assert len(data1["flights"]) == 4
+    for f in data1["flights"]:
+        assert (out1 / f["run_dir"] / "flight.csv").read_bytes() == (out2 / f["run_dir"] / "flight.csv").read_bytes()
+        twin = next(g for g in data2["flights"] if g["run_dir"] == f["run_dir"])
+        assert (f["return_rmse_m"], f["outbound_rmse_m"]) == (twin["return_rmse_m"], twin["outbound_rmse_m"])
+    for mode in ("baseline", "map"):
+        for key in FIGURES:
+            assert data1["variants"][mode][key]["values"][0] == data2["variants"][mode][key]["values"][0]
 
 
 def test_still_air_flight_and_its_twin_differ_by_exactly_zero(tmp_path):
