@@ -1,4 +1,4 @@
-"""The ``gcs`` command: ``fly``, ``report``, ``map show`` and ``experiment``.
+"""The ``gcs`` command: ``fly``, ``report``, ``map show``, ``experiment`` and ``sweep``.
 
 Every error is caught here once and printed as one line naming its origin; the exit code says
 what kind it was (DESIGN "Command line"):
@@ -122,6 +122,21 @@ def build_parser() -> argparse.ArgumentParser:
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
     exp.add_argument("--no-plots", action="store_true", help="no experiment plots")
     exp.set_defaults(func=_experiment)
+
+    sw = sub.add_parser("sweep", help="a grid of experiments over mission and world parameters, one table",
+                        description="Fly an experiment (baseline and map, each flight with its still-air twin) at "
+                                    "every point of SWEEP.yaml's grid, in lockstep with the simulated vehicle; write "
+                                    "sweep.csv (one row per point: the reductions of map against baseline and the "
+                                    "wind's share of the return error), the plots and one experiment directory per "
+                                    "point. A rerun with the same --out skips the finished points. The file's "
+                                    "format: docs/guide.md \"gcs sweep\".")
+    sw.add_argument("sweep", metavar="SWEEP.yaml")
+    sw.add_argument("--out", metavar="DIR", help="sweep directory (default runs/<UTC time>-<name>-sweep/); an "
+                                                 "earlier sweep's directory is resumed")
+    sw.add_argument("--jobs", type=_positive_int, default=default_jobs(), metavar="N",
+                    help=f"flights in the air at once (default: the number of cores, {default_jobs()} here)")
+    sw.add_argument("--no-plots", action="store_true", help="no plots")
+    sw.set_defaults(func=_sweep)
     return parser
 
 
@@ -312,6 +327,45 @@ def _experiment(args: argparse.Namespace) -> int:
         console.print(f"plot: {p}", markup=False, highlight=False, soft_wrap=True)
     console.print(f"experiment directory: {result.out_dir}", markup=False, highlight=False, soft_wrap=True)
     return result.exit_code
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    """``gcs sweep``: 0 done, 2 bad input, 3 no link, 4 a flight aborted, 130/143 interrupted."""
+    from groundstation.app import sweep, sweep_plots
+    from groundstation.app.experiment import ExperimentError, TickMismatchError
+    from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
+    from groundstation.app.rundir import RunDirError
+    from groundstation.app.sitl_process import SitlError
+    from groundstation.link.connection import LinkError, SigningKeyError
+    from groundstation.link.session import NoLinkError
+
+    cmd = "gcs sweep"
+    try:
+        spec = sweep.load_sweep(args.sweep)
+    except (sweep.SweepError, MissionError) as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT)
+    console = make_console()
+    options = sweep.SweepOptions(out_dir=args.out, jobs=args.jobs, console=console,
+                                 draw_plots=None if args.no_plots else sweep_plots.write_plots)
+    try:
+        result = sweep.run_sweep(spec, options)
+    except sweep.SweepInterrupted as exc:
+        return _error(cmd, str(exc), EXIT_INTERRUPTED)
+    except TickMismatchError as exc:
+        return _error(cmd, str(exc), EXIT_INTERNAL)
+    except (sweep.SweepError, ExperimentError, MissionError, SigningKeyError, RunDirError) as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT)
+    except (NoLinkError, LinkError) as exc:
+        return _error(cmd, str(exc), EXIT_NO_LINK)
+    except SitlError as exc:
+        return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    for f in result.files:
+        console.print(f"wrote {f}", markup=False, highlight=False, soft_wrap=True)
+    console.print(f"sweep directory: {result.out_dir}", markup=False, highlight=False, soft_wrap=True)
+    aborted = sum(int(r.get("aborted_flights") or 0) for r in result.rows)
+    if aborted:
+        print(f"{cmd}: {aborted} flight(s) aborted (left out of their point's figures)", file=sys.stderr)
+    return EXIT_ABORTED if aborted else EXIT_OK
 
 
 def _report(args: argparse.Namespace) -> int:

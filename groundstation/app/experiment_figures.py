@@ -181,6 +181,8 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     data["aborted_flights"] = [os.path.relpath(o.plan.run_dir, out_dir) for o in outcomes if o.aborted]
     data["machine"] = {"platform": platform.platform(), "python": platform.python_version(),
                        "processor": _processor(), "cpus": os.cpu_count()}
+    if options.extra:
+        data.update(options.extra)
     data["wall_time_s"] = wall_time_s
     data["vehicle_time_s"] = float(sum(o.vehicle_time_s for o in outcomes))
     data["finished_utc"] = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())

@@ -88,6 +88,8 @@ class ExperimentOptions:
     pool: Any = None
     """A pool to fly in (``experiment_pool``; a sweep hands one to all its points), made and closed
     by ``run_experiment`` when None."""
+    extra: Mapping[str, Any] | None = None
+    """Written into experiment.json as they are (a sweep records its point under ``sweep``)."""
     on_flight: Callable[[int, int, "FlightOutcome"], None] | None = None
     """Called after each flight as ``on_flight(done, total, outcome)`` (a sweep's progress)."""
 
