@@ -16,7 +16,8 @@ what kind it was (DESIGN "Command line"):
 SIGTERM and SIGHUP are handled as Ctrl-C is (``stop_signals``). ``gcs experiment`` exits the
 same way (4: a flight aborted, its figures leave it out), with 130 when interrupted (the flight
 in progress lands, no more are flown) and 1 when a flight and its still-air twin do not tick in
-step.
+step; ``gcs sweep`` as ``gcs experiment``. ``--ray`` without Ray installed is bad input (2, saying
+``pip install windback[ray]``), a Ray cluster that cannot be reached is no link (3).
 """
 
 from __future__ import annotations
@@ -116,9 +117,13 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "first; a DIR without experiment.json refuses)")
     exp.add_argument("--no-slow-comparison", action="store_true",
                      help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
-    exp.add_argument("--jobs", type=_positive_int, default=default_jobs(), metavar="N",
+    exp.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                      help="flights in the air at once, each in its own process with its own SITL (default: the "
-                          f"number of cores, {default_jobs()} here); the figures are those of --jobs 1")
+                          f"number of cores, {default_jobs()} here; with --ray the cluster's CPUs); the figures "
+                          "are those of --jobs 1")
+    exp.add_argument("--ray", metavar="ADDRESS", help="fly the flights as tasks on a Ray cluster (ray.init's "
+                                                      "address: auto, HOST:PORT, ray://HOST:PORT, or local for a "
+                                                      "new local instance); needs pip install windback[ray]")
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
     exp.add_argument("--no-plots", action="store_true", help="no experiment plots")
     exp.set_defaults(func=_experiment)
@@ -133,8 +138,11 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("sweep", metavar="SWEEP.yaml")
     sw.add_argument("--out", metavar="DIR", help="sweep directory (default runs/<UTC time>-<name>-sweep/); an "
                                                  "earlier sweep's directory is resumed")
-    sw.add_argument("--jobs", type=_positive_int, default=default_jobs(), metavar="N",
-                    help=f"flights in the air at once (default: the number of cores, {default_jobs()} here)")
+    sw.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
+                    help=f"flights in the air at once (default: the number of cores, {default_jobs()} here; with "
+                         "--ray the cluster's CPUs)")
+    sw.add_argument("--ray", metavar="ADDRESS", help="fly the flights as tasks on a Ray cluster (as for gcs "
+                                                     "experiment --ray); needs pip install windback[ray]")
     sw.add_argument("--no-plots", action="store_true", help="no plots")
     sw.set_defaults(func=_sweep)
     return parser
@@ -143,6 +151,18 @@ def build_parser() -> argparse.ArgumentParser:
 def default_jobs() -> int:
     """``--jobs`` by default: the machine's cores (``os.cpu_count()``, 1 where it is unknown)."""
     return os.cpu_count() or 1
+
+
+def _make_pool(cmd: str, args: argparse.Namespace, console):
+    """The flights' pool for ``--jobs``/``--ray``: (pool, None), or (None, exit code) after saying why."""
+    if args.ray is None:
+        from groundstation.app.experiment_pool import make_pool
+        return make_pool(args.jobs or default_jobs(), console), None
+    from groundstation.app.experiment_ray import RayUnavailable, make_ray_pool
+    try:
+        return make_ray_pool(args.ray, args.jobs), None
+    except RayUnavailable as exc:
+        return None, _error(cmd, str(exc), EXIT_BAD_INPUT if exc.missing else EXIT_NO_LINK)
 
 
 def _variant_list(text: str) -> tuple[str, ...]:
@@ -303,11 +323,14 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, "--overwrite: only with --out (a default experiment directory is always new)",
                       EXIT_BAD_INPUT)
     console = make_console()
+    pool, code = _make_pool(cmd, args, console)
+    if pool is None:
+        return code
     options = experiment.ExperimentOptions(
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
         first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
         flight_plots=args.flight_plots, draw_plots=None if args.no_plots else experiment_plots.write_plots,
-        console=console, jobs=args.jobs)
+        console=console, jobs=pool.jobs, pool=pool)
     try:
         result = experiment.run_experiment(mission, options)
     except experiment.ExperimentInterrupted as exc:
@@ -322,6 +345,8 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_NO_LINK)
     except SitlError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    finally:
+        pool.close()
     experiment.print_summary(result.data, console)
     for p in result.plots:
         console.print(f"plot: {p}", markup=False, highlight=False, soft_wrap=True)
@@ -345,7 +370,10 @@ def _sweep(args: argparse.Namespace) -> int:
     except (sweep.SweepError, MissionError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
     console = make_console()
-    options = sweep.SweepOptions(out_dir=args.out, jobs=args.jobs, console=console,
+    pool, code = _make_pool(cmd, args, console)
+    if pool is None:
+        return code
+    options = sweep.SweepOptions(out_dir=args.out, jobs=pool.jobs, pool=pool, console=console,
                                  draw_plots=None if args.no_plots else sweep_plots.write_plots)
     try:
         result = sweep.run_sweep(spec, options)
@@ -359,6 +387,8 @@ def _sweep(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_NO_LINK)
     except SitlError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    finally:
+        pool.close()
     for f in result.files:
         console.print(f"wrote {f}", markup=False, highlight=False, soft_wrap=True)
     console.print(f"sweep directory: {result.out_dir}", markup=False, highlight=False, soft_wrap=True)

@@ -87,8 +87,14 @@ def test_cli_bad_jobs_exit_2(capsys, value, message):
 def test_cli_jobs_default_is_the_number_of_cores():
     import os
 
+    from rich.console import Console
+
     args = cli.build_parser().parse_args(["experiment", str(JET_MISSION), "--sitl"])
-    assert args.jobs == (os.cpu_count() or 1)
+    pool, code = cli._make_pool("gcs experiment", args, Console())
+    try:
+        assert code is None and pool.jobs == (os.cpu_count() or 1) == cli.default_jobs()
+    finally:
+        pool.close()
 
 
 @pytest.mark.parametrize("signum, reason", [(signal.SIGTERM, "interrupted by SIGTERM"),
