@@ -1,6 +1,7 @@
 # The gain of `map` over `baseline` against the return speed and the jet's strength: the jet
 # crossing returned at 0.5 to 3 m/s through a jet of 2 to 8 m/s at its exit, 3 seeds per point
-# (6 x 4 points x 12 flights: about 15 minutes with --jobs 2). The jet's exit speed is a world
+# (6 x 4 points x 12 flights: about 20 minutes with --jobs 2 on a 2-core machine; results in
+# docs/benchmarks.md "A sweep"). The jet's exit speed is a world
 # parameter, so the world is given as its file; the sweep writes one world per exit speed.
 #   gcs sweep missions/sweeps/return_speed_x_jet_speed.yaml --out runs/sweep_speed_x_jet
 name: return_speed_x_jet_speed
