@@ -8,9 +8,9 @@ the build's rootfs is left as it is) and ``gcs fly`` flies the issue's mission a
 What holds today, and is asserted: the flight starts (offboard, armed, climbs to the take-off
 altitude, begins the outbound), the run directory is complete, with the abort reason when safety
 aborted it, the vehicle ends disarmed, and the response lag is identified. What does not hold
-today is the issue's target (5 of 5 complete, outbound RMSE <= 3 cm, return <= 5 cm): most
-flights abort in the outbound on the 0.6 m tracking-error limit; that assertion is an xfail
-with the figure measured (docs/autopilot.md "Real autopilots" has the table of 5 tries).
+today is the issue's tracking target (outbound RMSE <= 3 cm, return <= 5 cm): the flights complete
+(5 of 5 at commit 16c7ad8) with 3.5-4.1 cm outbound and 5.1-7.3 cm back; that assertion is an
+xfail with the figure measured (docs/autopilot.md "Real autopilots" has the table of 5 tries).
 """
 
 from __future__ import annotations
