@@ -138,9 +138,30 @@ class FlightTable:
         return np.linalg.norm(self.vec("pos", "m") - self.vec("ref", "m"), axis=1)
 
 
+_LAST_READ: tuple[tuple, "FlightTable"] | None = None
+"""The last flight.csv read, under (path, inode, size, mtime): the end of a flight reads it for the report,
+the plots and the experiment's figures, 0.1 s each for a 40 s flight."""
+
+
 def read_flight_csv(path: str | os.PathLike) -> FlightTable:
-    """Read flight.csv; raises RunFileError naming the file, line and column on bad content."""
+    """Read flight.csv; raises RunFileError naming the file, line and column on bad content. The
+    same unchanged file read again is not parsed again (the table is shared: treat it as read-only)."""
+    global _LAST_READ
     path = Path(path)
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key is not None and _LAST_READ is not None and _LAST_READ[0] == key:
+        return _LAST_READ[1]
+    table = _parse_flight_csv(path)
+    if key is not None:
+        _LAST_READ = (key, table)
+    return table
+
+
+def _parse_flight_csv(path: Path) -> FlightTable:
     try:
         with open(path, newline="") as fh:
             reader = csv.reader(fh)

@@ -35,8 +35,41 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
-from scipy.signal import butter, lfilter  # imported here, not in fit(): a first import takes ~1 s, a
-                                          # stall the flight loop cannot afford (offboard failsafe)
+
+def butter2_lowpass(cutoff_hz: float, dt_s: float) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Second-order Butterworth low-pass, digital, by the bilinear transform with the cut-off
+    prewarped (the coefficients of ``scipy.signal.butter(2, 2 cutoff_hz dt_s)``): ``(b, a)`` with
+    ``a[0] = 1``. Written out so that the ground station need not import ``scipy.signal``, 0.7 s
+    of every start-up (and, imported at the first fit, a stall of the 50 Hz loop)."""
+    wn = 2.0 * cutoff_hz * dt_s
+    if not 0.0 < wn < 1.0:
+        raise ValueError(f"butter2_lowpass(): the cut-off must lie below the Nyquist frequency, got {cutoff_hz} Hz "
+                         f"at dt {dt_s} s")
+    k = math.tan(math.pi * wn / 2.0)
+    norm = 1.0 / (1.0 + math.sqrt(2.0) * k + k * k)
+    b0 = k * k * norm
+    return (b0, 2.0 * b0, b0), (1.0, 2.0 * (k * k - 1.0) * norm, (1.0 - math.sqrt(2.0) * k + k * k) * norm)
+
+
+def biquad(b: Sequence[float], a: Sequence[float], x: np.ndarray) -> np.ndarray:
+    """``x`` (samples along axis 0) through the biquad ``(b, a)`` from rest (as ``scipy.signal.lfilter``
+    with zero initial conditions), direct form II transposed."""
+    b0, b1, b2 = (float(c) for c in b)
+    _, a1, a2 = (float(c) for c in a)
+    x = np.asarray(x, dtype=float)
+    columns = x.reshape(x.shape[0], -1).T.tolist()  # plain floats: a fit must not stall the loop
+    out = []
+    for col in columns:
+        z1 = z2 = 0.0
+        y = []
+        for xi in col:
+            yi = b0 * xi + z1
+            z1 = b1 * xi - a1 * yi + z2
+            z2 = b2 * xi - a2 * yi
+            y.append(yi)
+        out.append(y)
+    return np.array(out).T.reshape(x.shape)
+
 
 FIT_CUTOFF_HZ = 2.0
 """Cut-off of the second-order Butterworth low-pass applied to command and response, Hz."""
@@ -92,11 +125,11 @@ class ResponseLagEstimator:
         n = len(self._meas)
         if n < MIN_SAMPLES:
             return None
-        b, a = butter(2, FIT_CUTOFF_HZ * 2.0 * self.tick_s)
+        b, a = butter2_lowpass(FIT_CUTOFF_HZ, self.tick_s)
         u = np.asarray(self._cmd)
         y = np.asarray(self._meas)
-        u = lfilter(b, a, u - u.mean(axis=0), axis=0)
-        y = lfilter(b, a, y - y.mean(axis=0), axis=0)
+        u = biquad(b, a, u - u.mean(axis=0))
+        y = biquad(b, a, y - y.mean(axis=0))
         if float(np.sqrt(np.mean(u * u))) < MIN_EXCITATION:
             return None
         dt = self.tick_s

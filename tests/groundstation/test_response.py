@@ -119,3 +119,18 @@ def test_an_echo_of_no_setpoint_sent_is_ignored():
     u.sent(0, 0.5)
     u.echo(40, 0.25)  # the vehicle's own setpoint (e.g. its failsafe), not ours
     assert u.delay_ms is None
+
+
+def test_the_written_out_butterworth_is_scipys():
+    from scipy.signal import butter, lfilter
+
+    from groundstation.method.response import biquad, butter2_lowpass
+
+    for cutoff_hz, dt in ((2.0, 0.02), (0.5, 0.02), (10.0, 0.002), (24.0, 0.02)):
+        b, a = butter2_lowpass(cutoff_hz, dt)
+        bs, as_ = butter(2, 2.0 * cutoff_hz * dt)
+        assert b == pytest.approx(tuple(bs), rel=1e-12, abs=1e-15) and a == pytest.approx(tuple(as_), rel=1e-12)
+        x = np.random.default_rng(3).normal(size=(500, 2))
+        assert biquad(b, a, x) == pytest.approx(lfilter(bs, as_, x, axis=0), rel=1e-9, abs=1e-12)
+    with pytest.raises(ValueError, match="Nyquist"):
+        butter2_lowpass(25.0, 0.02)

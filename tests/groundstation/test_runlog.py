@@ -147,3 +147,20 @@ def test_twin_rmse_pairs_the_kth_ticks_of_the_leg(tmp_path):
     assert math.isnan(runlog.twin_rmse_m(flight, twin, "outbound"))
     with pytest.raises(ValueError, match="the return leg has 2 ticks in one table, 1 in its twin"):
         runlog.twin_rmse_m(flight, _table(tmp_path, "short", [_row(0.0, "return", 0.0)]), "return")
+
+
+def test_an_unchanged_flight_csv_is_parsed_once_and_a_changed_one_again(tmp_path):
+    from groundstation.app import runlog
+
+    src = tmp_path / "a.csv"
+    header = ",".join(runlog.FLIGHT_CSV_COLUMNS)
+    row = ",".join("0" if c != "phase" else "outbound" for c in runlog.FLIGHT_CSV_COLUMNS)
+    src.write_text(header + "\n" + row + "\n")
+    first = runlog.read_flight_csv(src)
+    assert runlog.read_flight_csv(src) is first
+    # replaced by a longer file (as the atomic writer does: a new file renamed over it)
+    new = tmp_path / "b.csv"
+    new.write_text(header + "\n" + row + "\n" + row + "\n")
+    new.replace(src)
+    again = runlog.read_flight_csv(src)
+    assert again is not first and len(again) == 2
