@@ -97,6 +97,13 @@ def test_cli_jobs_default_is_the_number_of_cores():
         pool.close()
 
 
+def default_sigint() -> None:
+    """In the child before it starts: Ctrl-C's default action. A shell that starts the tests in the
+    background without job control has the child inherit SIGINT ignored, and a Python started so
+    never raises KeyboardInterrupt: the Ctrl-C tests would test nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.parametrize("signum, reason", [(signal.SIGTERM, "interrupted by SIGTERM"),
                                             (signal.SIGINT, "interrupted by the user (Ctrl-C)")])
 def test_a_stop_lands_the_flights_in_the_air_and_starts_no_other(tmp_path, signum, reason):
@@ -106,6 +113,7 @@ def test_a_stop_lands_the_flights_in_the_air_and_starts_no_other(tmp_path, signu
     out, markers = tmp_path / "exp", tmp_path / "markers"
     markers.mkdir()
     proc = subprocess.Popen([sys.executable, str(HERE / "pool_rig.py"), str(out), str(markers)], cwd=REPO,
+                            preexec_fn=default_sigint,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + WAIT_S

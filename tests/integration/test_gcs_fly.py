@@ -198,12 +198,19 @@ def test_signed_flight_flies_as_the_unsigned_one(tmp_path):
     assert (plain / "flight.csv").read_bytes() == (out / "flight.csv").read_bytes()
 
 
+def default_sigint() -> None:
+    """In the child before it starts: Ctrl-C's default action. A shell that starts the tests in the
+    background without job control has the child inherit SIGINT ignored, and a Python started so
+    never raises KeyboardInterrupt: the Ctrl-C tests would test nothing."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_flight(out: Path, env: dict | None = None) -> subprocess.Popen:
     """``gcs fly`` of the jet round trip, in the background, until the outbound is being flown."""
     exe = BIN / "gcs"
     proc = subprocess.Popen([str(exe), "fly", str(MISSIONS / "jet_roundtrip.yaml"), "--sitl", "--lockstep",
                              "--no-dashboard", "--out", str(out)], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
+                            stderr=subprocess.PIPE, text=True, env=env, preexec_fn=default_sigint)
     deadline = time.monotonic() + 60.0
     while time.monotonic() < deadline and proc.poll() is None:
         # flight.csv gets its name when the flight is over; until then the rows are in a temporary
