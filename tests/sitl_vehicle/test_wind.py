@@ -364,3 +364,16 @@ def test_wind_field_contract(comp):
             assert len(v) == 3 and all(isinstance(x, float) and math.isfinite(x) for x in v)
             assert list(v) == pytest.approx(list(vb), abs=1e-12)
         assert comp.advance(t, DT) is None
+
+
+def test_the_updraft_blows_up_across_the_route_and_nowhere_else_on_it():
+    # the route flies east at 1 m (z = -1); the updraft's core is 0.30 m above its exit, so the
+    # route's middle meets the exit speed straight up, and A and B meet nothing
+    w = load_world("updraft")
+    u = w.wind.velocity_ned_m_s(0.0, (0.0, 0.0, -1.0))
+    # the exit speed up, give or take the 7 % turbulence (0.42 m/s rms per component)
+    assert u[2] == pytest.approx(-6.0, abs=3 * 0.42)
+    assert math.hypot(u[0], u[1]) < 3 * 0.42 * math.sqrt(2)
+    for east in (-1.25, 1.25):
+        assert speed(w.wind.velocity_ned_m_s(0.0, (0.0, east, -1.0))) < 0.05
+    assert "updraft" in world_names()
