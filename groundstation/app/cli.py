@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
     fly.add_argument("--signing-key-file", metavar="F", help="MAVLink 2 signing key file (64 hex digits or 32 raw "
                                                              "bytes), overrides the mission's")
+    fly.add_argument("--map", metavar="MAP.npz", dest="prior_map",
+                     help="a map of earlier trips of this route (a run's map.npz): this trip's outbound is merged "
+                          "with it, the return flies on the merged map, and map.npz holds it")
     _link_arguments(fly)
     fly.add_argument("--heartbeat-timeout", type=float, metavar="S",
                      help="seconds to wait for the vehicle's heartbeat (default 10, 30 with --sitl)")
@@ -273,11 +276,18 @@ def _fly(args: argparse.Namespace) -> int:
             return _error(cmd, f"--signing-key-file: {exc}", EXIT_BAD_INPUT)
     if args.overwrite and not args.out:
         return _error(cmd, "--overwrite: only with --out (a default run directory is always new)", EXIT_BAD_INPUT)
+    prior_map = None
+    if args.prior_map is not None:
+        from groundstation.app.mapfile import MapFileError, load_map
+        try:
+            prior_map = load_map(args.prior_map)
+        except MapFileError as exc:
+            return _error(cmd, f"--map: {exc}", EXIT_BAD_INPUT)
     console = make_console()
     options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
                          dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
-                         console=console)
+                         console=console, prior_map=prior_map)
     try:
         result = fly(mission, options)
     except (MissionError, SigningKeyError, RunDirError) as exc:

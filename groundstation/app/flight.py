@@ -59,6 +59,7 @@ class FlyOptions:
     display: Any = None  # a Display (dashboard.Display protocol); default dashboard.make_display
     quiet: bool = False  # no messages (the display still runs unless display is given)
     transport: Any = None  # an open connection.Transport to use instead of the URL (tests, embedding)
+    prior_map: Any = None  # a DisturbanceMap of earlier trips (``--map``): merged with this trip's record (method.trips)
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         runner = FlightRunner(mission, session, telemetry, profile, run_dir, _NullDisplay(), say,
                               world=mission.sitl.world if options.sitl else None,
                               ready_timeout_s=options.ready_timeout_s,
-                              spin_up_s=(profile.arming_delay_s, ready.spin_up_s))
+                              spin_up_s=(profile.arming_delay_s, ready.spin_up_s), prior_map=options.prior_map)
         runner.warnings.extend(ready.warnings)  # the display shows each once
         display = _make_display(options, console)
         runner.display = display

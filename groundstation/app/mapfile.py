@@ -18,6 +18,7 @@ import numpy as np
 
 from groundstation.app.atomic import AtomicWriteError, write_atomic
 from groundstation.method.dmap import MAP_ARRAYS, DisturbanceMap, check_arrays
+from groundstation.method.trips import TRIP_ARRAYS
 
 __all__ = ["MapFileError", "save_map", "load_map"]
 
@@ -50,6 +51,8 @@ def save_map(path: str | os.PathLike, dmap: DisturbanceMap, meta: dict | None = 
     except (TypeError, ValueError) as exc:
         raise MapFileError(path, f"meta is not JSON-serialisable: {exc}") from exc
     arrays = dmap.arrays()
+    for name, values in (getattr(dmap, "extra", None) or {}).items():
+        arrays[name] = np.asarray(values, dtype=float)
     try:
         write_atomic(path, lambda f: np.savez(f, meta=np.array(meta_json), **arrays))
     except AtomicWriteError as exc:
@@ -82,6 +85,7 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
                 raise MapFileError(path, f"missing array(s) {', '.join(missing)} "
                                          f"(found: {', '.join(sorted(names)) or 'none'})")
             data = {k: npz[k] for k in MAP_ARRAYS}
+            extra = {k: npz[k] for k in TRIP_ARRAYS if k in names}
             meta_raw = npz["meta"] if "meta" in names else None
     except MapFileError:
         raise
@@ -95,6 +99,13 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
     problem = check_arrays({k: v.astype(float) for k, v in data.items()})
     if problem:
         raise MapFileError(path, problem)
+    n = len(data["t_s"])
+    for k, v in extra.items():
+        w = TRIP_ARRAYS[k]
+        if not np.issubdtype(v.dtype, np.number) or v.shape != ((n, w) if w else (n,)) \
+                or not np.isfinite(v.astype(float)).all():
+            raise MapFileError(path, f"array {k} must be {n} finite numbers{f' x {w}' if w else ''}, got shape "
+                                     f"{v.shape}")
     meta: dict = {}
     if meta_raw is not None:
         try:
@@ -103,4 +114,7 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
             raise MapFileError(path, f"meta is not valid JSON: {exc}") from exc
         if not isinstance(meta, dict):
             raise MapFileError(path, f"meta is a JSON {type(meta).__name__}, expected an object")
-    return DisturbanceMap.from_arrays(meta=meta, **data)
+    dmap = DisturbanceMap.from_arrays(meta=meta, **data)
+    if extra:
+        dmap.extra = {k: v.astype(float) for k, v in extra.items()}
+    return dmap

@@ -68,6 +68,8 @@ class MapData:
     vel_ned_m_s: np.ndarray | None
     t_s: np.ndarray | None
     meta: dict = field(default_factory=dict)
+    trips: np.ndarray | None = None  # per sample, a map merged over trips (method.trips)
+    force_std_ned_n: np.ndarray | None = None  # the force's spread over those trips, N
 
     def __len__(self) -> int:
         return len(self.pos_ned_m)
@@ -83,9 +85,10 @@ def read_map(path: str | os.PathLike) -> MapData:
         dmap = load_map(path)
     except MapFileError as exc:
         raise RunFileError(str(exc)) from None
+    extra = getattr(dmap, "extra", None) or {}
     return MapData(path, np.array(dmap.pos_ned_m, dtype=float), np.array(dmap.force_ned_n, dtype=float),
                    np.array(dmap.torque_frd_nm, dtype=float), np.array(dmap.vel_ned_m_s, dtype=float),
-                   np.array(dmap.t_s, dtype=float), dict(dmap.meta))
+                   np.array(dmap.t_s, dtype=float), dict(dmap.meta), extra.get("trips"), extra.get("force_std_ned_n"))
 
 
 def phase_segments(table: FlightTable, period_s: float = TICK_S) -> list[tuple[str, float, float]]:
@@ -365,7 +368,11 @@ def plot_map(dmap: MapData, path: Path) -> Path:
         fig.colorbar(q, ax=ax_top, location="bottom", label="horizontal |f_d| (N)", shrink=0.8, aspect=40)
         t = dmap.t_s if dmap.t_s is not None else np.arange(len(dmap), dtype=float)
         for i, name in enumerate(AXIS_NAMES):
-            ax_f.plot(t, f[:, i], lw=1.0, label=f"f_d,{name}")
+            line, = ax_f.plot(t, f[:, i], lw=1.0, label=f"f_d,{name}")
+            if dmap.force_std_ned_n is not None:  # the spread over trips, +- one standard deviation
+                sd = dmap.force_std_ned_n[:, i]
+                ax_f.fill_between(t, f[:, i] - sd, f[:, i] + sd, color=line.get_color(), alpha=0.25, lw=0,
+                                  label="± spread over trips" if i == 0 else None)
         ax_f.plot(t, np.linalg.norm(f, axis=1), color="k", lw=1.0, label="|f_d|")
         ax_f.legend(fontsize=8)
     else:
@@ -377,7 +384,9 @@ def plot_map(dmap: MapData, path: Path) -> Path:
     ax_f.set_xlabel("sample time (s)" if dmap.t_s is not None else "sample")
     ax_f.set_ylabel("recorded force (N, NED)")
     ax_f.grid(True, lw=0.3)
-    fig.suptitle(f"disturbance map {dmap.path.name}: {len(dmap)} samples")
+    trips = "" if dmap.trips is None or not len(dmap) else (
+        f", {dmap.trips.min():.0f}-{dmap.trips.max():.0f} trips per sample (mean {dmap.trips.mean():.1f})")
+    fig.suptitle(f"disturbance map {dmap.path.name}: {len(dmap)} samples{trips}")
     return _save(fig, path)
 
 

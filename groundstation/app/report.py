@@ -203,6 +203,10 @@ def map_show_command(path: str | os.PathLike, console: Console | None = None) ->
             col = dmap.pos_ned_m[:, i]
             table.add_row(f"position {axis}", f"{col.min():+.3f}", f"{col.max():+.3f}", f"{col.mean():+.3f}", "m")
         _range_rows(table, "force", dmap.force_ned_n, ("N", "E", "D"), "N")
+        if dmap.force_std_ned_n is not None:
+            _range_rows(table, "spread over trips", dmap.force_std_ned_n, ("N", "E", "D"), "N")
+        if dmap.trips is not None:
+            table.add_row("trips", f"{dmap.trips.min():.0f}", f"{dmap.trips.max():.0f}", f"{dmap.trips.mean():.1f}", "")
         if dmap.torque_frd_nm is not None:
             _range_rows(table, "torque", dmap.torque_frd_nm, ("x", "y", "z"), "mN m", TORQUE_SHOWN_SCALE)
         console.print(table)

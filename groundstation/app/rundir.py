@@ -216,6 +216,20 @@ class RunRecorder:
             self.save_map()
             self.dmap.build_index()
 
+    def merge_prior(self, prior: DisturbanceMap, k: int, max_distance_m: float, rotor_drag_1_s: float,
+                    mass_kg: float) -> dict:
+        """This trip's complete record merged with a map of earlier trips (method.trips): the record
+        the return flies on and map.npz holds from now on; returns the merge's figures."""
+        from groundstation.method.trips import merge_trips
+
+        merged, figures = merge_trips(prior, self.dmap, k=k, max_distance_m=max_distance_m,
+                                      rotor_drag_1_s=rotor_drag_1_s, mass_kg=mass_kg)
+        self.dmap = merged
+        self.map_meta["trips"] = figures
+        self.save_map()
+        self.dmap.build_index()
+        return figures
+
     def save_map(self) -> None:
         t0 = time.perf_counter()
         mapfile.save_map(self.run_dir / MAP_FILE, self.dmap, dict(self.map_meta, samples=len(self.dmap)))
@@ -283,6 +297,7 @@ class FlightFacts:
     accel_noise_m_s2: tuple[tuple[float, float, float], float] | None = None
     setpoint_timing: dict | None = None  # SetpointTiming.as_dict()
     thrust_scale: dict | None = None  # method.hover.HoverThrustScale.as_dict()
+    trips: dict | None = None  # method.trips.merge_trips's figures (gcs fly --map)
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -313,7 +328,7 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
         "map": {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
                 "lookahead_s": (facts.response_lag or {}).get("lookahead_s", mission.map.lookahead_s),
                 "vertical_lookahead_s": mission.map.vertical_lookahead_s,
-                "samples": facts.map_samples},
+                "samples": facts.map_samples, "trips": facts.trips},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
                       "bias_cutoff_hz": mission.estimator.bias_cutoff_hz,

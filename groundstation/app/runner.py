@@ -131,7 +131,8 @@ class FlightRunner:
 
     def __init__(self, mission: Mission, session: Session, telemetry: Telemetry, profile: AutopilotProfile,
                  run_dir: Path, display, say, *, world: str | None = None,
-                 ready_timeout_s: float | None = None, spin_up_s: tuple[float, float] = (0.0, 0.0)):
+                 ready_timeout_s: float | None = None, spin_up_s: tuple[float, float] = (0.0, 0.0),
+                 prior_map=None):
         self.mission = mission
         self.session = session
         self.telemetry = telemetry
@@ -169,6 +170,10 @@ class FlightRunner:
         telemetry.on_setpoint_echo = self.timing.uplink.echo
         self._phase = ""  # the reference's phase at the last tick flown
         self.hover = HoverThrustScale(v.mass_kg, estimation.GRAVITY_M_S2) if v.thrust_scale else None
+        self.prior_map = prior_map  # earlier trips' map (--map), merged with this trip's record at the return
+        self.trips: dict | None = None  # method.trips.merge_trips's figures
+        self._record_var = np.zeros(3)  # the observer's posterior variance summed over the outbound, N^2
+        self._record_var_n = 0
         self.velocity_check = VelocityCheck(HORIZONTAL)
         self.vertical_velocity_check = VelocityCheck(VERTICAL)
         self.position_velocity = PositionVelocity()
@@ -378,8 +383,14 @@ class FlightRunner:
 
         if phase == "outbound" and flying:
             self.files.record(t, s.pos_ned_m, vel, fd_est, tau_filt)
+            if self.estimate.observer is not None and self.estimate.observer.started:
+                self._record_var += (self.estimate.mass_kg * self.estimate.observer.value_std_m_s2) ** 2
+                self._record_var_n += 1
+                self.files.map_meta["estimate_std_n"] = [float(x) for x in np.sqrt(self._record_var / self._record_var_n)]
         elif phase == "hold":
             self.files.complete_map()
+            if self.prior_map is not None and self.trips is None and self.files.map_complete:
+                self._merge_prior()
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self.log(s, t, ref, phase, fd_est, fd_ff, tau)
@@ -454,6 +465,16 @@ class FlightRunner:
         # "done": the landing's disarm was acknowledged (or the heartbeat said so); landing.py
         return self.publisher.final(self.aborted, self.abort_reason, self.warnings, disarmed=self.stage == "done")
 
+    def _merge_prior(self) -> None:
+        """This trip's record merged with the earlier trips' map (--map; method.trips), at the
+        hold's first tick: the return flies on the merged map."""
+        m = self.mission
+        self.trips = self.files.merge_prior(self.prior_map, m.map.k, m.map.max_distance_m,
+                                            m.vehicle.rotor_drag_1_s or 0.0, m.vehicle.mass_kg)
+        self.say(f"map: this trip merged with {self.trips['prior_samples']} samples of earlier trips: "
+                 f"{self.trips['mean_trips']:.1f} trips per location on average; {self.trips['forgotten']} "
+                 "locations where the flow changed start again")
+
     @property
     def _takeoff_end_s(self) -> float:
         return self.reference.phase_times["takeoff"][1]
@@ -478,4 +499,5 @@ class FlightRunner:
                                   accel_noise_m_s2=self.accel_noise,
                                   response_lag=dict(self.timing.as_dict(), **self._velocity_facts()),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
-                                  thrust_scale=self.hover.as_dict() if self.hover is not None else None)
+                                  thrust_scale=self.hover.as_dict() if self.hover is not None else None,
+                                  trips=self.trips)

@@ -120,6 +120,13 @@ class DisturbanceObserver:
         return np.zeros(3) if self._x is None else self._x[:, 2].copy()
 
     @property
+    def value_std_m_s2(self) -> np.ndarray:
+        """The posterior standard deviation of ``d`` per axis, m/s^2 (the walk's before a start)."""
+        if self._P is None:
+            return np.full(3, self.walk_m_s2)
+        return np.sqrt(np.maximum(self._P[:, 2, 2], 0.0))
+
+    @property
     def accel_noise_m_s2(self) -> np.ndarray:
         """The accelerometer noise in use per axis (measured, never below the floor), m/s^2."""
         return np.sqrt(np.maximum(self._noise_var, self.noise_floor_m_s2 ** 2))

@@ -497,3 +497,26 @@ def test_the_hover_at_a_measures_the_vehicles_thrust_scale_and_applies_it(tmp_pa
     off, _ = run(tmp_path, mission(**{"vehicle.thrust_scale": False}), vehicle=FakeVehicle(
         spawn_ned_m=(0.0, -0.5, 0.0), max_thrust_n=1.1 * 4.6), name="off")
     assert off.report["vehicle"]["thrust_scale"] is None
+
+
+def test_a_second_trip_with_the_first_ones_map_flies_on_both(tmp_path, flown):
+    from groundstation.app.mapfile import load_map
+
+    first = load_map(flown[0].run_dir / "map.npz")
+    result, _ = run(tmp_path, mission(), prior_map=first)
+    trips = result.report["map"]["trips"]
+    assert trips["prior_samples"] == len(first) and trips["mean_trips"] == pytest.approx(2.0)
+    assert trips["forgotten"] == 0  # the fake's band force is the same on both trips
+    merged = load_map(result.run_dir / "map.npz")
+    assert merged.extra["trips"].min() == 2.0 and merged.meta["trips"]["mean_trips"] == pytest.approx(2.0)
+    assert flown[0].report["map"]["trips"] is None  # a trip without --map merges nothing
+
+
+def test_a_map_option_naming_a_bad_file_is_bad_input(tmp_path, capsys):
+    bad = tmp_path / "not_a_map.npz"
+    bad.write_text("no npz here")
+    code = cli.main(["fly", "missions/short_jet.yaml", "--map", str(bad), "--out", str(tmp_path / "run")])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "--map" in err and "not_a_map.npz" in err
+    assert not (tmp_path / "run").exists()  # nothing flown, nothing written

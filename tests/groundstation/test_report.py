@@ -110,6 +110,23 @@ def test_map_show_prints_contents_and_draws_beside_the_map(tmp_path):
     assert f"drawn to {png}" in out
 
 
+def test_map_show_prints_the_trips_and_spread_of_a_merged_map(tmp_path):
+    from groundstation.app.mapfile import load_map, save_map
+
+    run = make_run(tmp_path / "run")
+    dmap = load_map(run / "map.npz")
+    n = len(dmap)
+    dmap.extra = {"trips": np.full(n, 3.0), "force_std_ned_n": np.full((n, 3), 0.004)}
+    save_map(run / "merged.npz", dmap)
+    console, buf = _console()
+    assert report.map_show_command(run / "merged.npz", console) == 0
+    out = buf.getvalue()
+    spread_n = next(line for line in out.splitlines() if "spread over trips N" in line)
+    assert spread_n.split()[-4:] == ["+0.004", "+0.004", "+0.004", "N"]
+    trips = next(line for line in out.splitlines() if line.split()[:1] == ["trips"])
+    assert trips.split()[1:] == ["3", "3", "3.0"]
+
+
 @pytest.mark.parametrize("content, needle", [
     (None, "no such file"),
     (b"garbage", "not a .npz map"),
