@@ -258,8 +258,22 @@ class FlightRunner:
         """Telemetry is late: resend the last setpoint, stamped with the newest tick we hold. If that
         tick's setpoint was never sent (the loop was interrupted between the tick and its setpoint),
         the new stamp lets a lockstep vehicle run on; if it was, the stamp repeats and the vehicle,
-        merely slow, is not run a tick ahead of us (docs/wire.md "Clock and lockstep")."""
-        self.sender.resend(self.clock.last_tick_ms)
+        merely slow, is not run a tick ahead of us (docs/wire.md "Clock and lockstep"). The stamp is
+        the newest position received, if that is newer than the newest tick. A stop signal that
+        lands while a position is being received can lose that position altogether: the vehicle
+        then waits for a setpoint the loop never sends. So in the abort landing, where a tick more
+        or less does not matter and landing does, a kick after the newest tick's setpoint went out
+        is stamped one tick past it."""
+        newest = self.telemetry.position_time_ms  # -1 before the first
+        last = self.clock.last_tick_ms
+        if last is None:
+            self.sender.resend(newest if newest >= 0 else None)
+        elif self.stage == "abort_land" and self.sender.last_time_ms >= last:
+            # the newest tick's setpoint went out, and no position since: after a stop signal that
+            # may be a position lost on its way in; a tick more or less does not matter here
+            self.sender.resend(max(newest, last + self.clock.period_ms))
+        else:
+            self.sender.resend(max(newest, last))
 
     def level_q(self) -> np.ndarray:
         """Level attitude at the held yaw."""

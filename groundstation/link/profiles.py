@@ -276,6 +276,11 @@ class AttitudeSetpointSender:
                   self._last_time_ms if time_boot_ms is None else time_boot_ms)
 
     @property
+    def last_time_ms(self) -> int:
+        """The stamp of the last setpoint sent (0 before the first)."""
+        return self._last_time_ms
+
+    @property
     def applied_thrust_n(self) -> float:
         """The collective thrust (N, in the model's units: before :attr:`thrust_scale`) the vehicle
         was last told, after normalization and clipping."""

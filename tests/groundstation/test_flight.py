@@ -520,3 +520,30 @@ def test_a_map_option_naming_a_bad_file_is_bad_input(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--map" in err and "not_a_map.npz" in err
     assert not (tmp_path / "run").exists()  # nothing flown, nothing written
+
+
+def test_a_kick_stamps_the_newest_position_received_even_if_the_loop_never_took_it():
+    # a stop signal inside wait_tick: the position of tick 1020 arrived (telemetry has it) but the
+    # clock's newest tick is still 1000; the vehicle ran 1000's setpoint and waits for 1020's
+    from types import SimpleNamespace
+
+    from groundstation.app.runner import FlightRunner
+
+    stamps = []
+    fake = SimpleNamespace(telemetry=SimpleNamespace(position_time_ms=1020),
+                           clock=SimpleNamespace(last_tick_ms=1000, period_ms=20), stage="fly",
+                           sender=SimpleNamespace(resend=stamps.append, last_time_ms=1000))
+    FlightRunner._kick(fake)
+    fake.telemetry.position_time_ms = 1000  # merely slow: the stamp repeats, the vehicle is not run ahead
+    FlightRunner._kick(fake)
+    # landing after an abort, the newest tick's setpoint sent: the next position may be lost
+    # altogether; a tick ahead
+    fake.stage = "abort_land"
+    FlightRunner._kick(fake)
+    # the same, but the signal came between the tick and its setpoint: that setpoint, no further
+    # (one further would leave every later setpoint a tick behind the vehicle)
+    fake.sender.last_time_ms = 980
+    FlightRunner._kick(fake)
+    fake.telemetry.position_time_ms, fake.clock.last_tick_ms = -1, None  # nothing yet: the setpoint's own stamp
+    FlightRunner._kick(fake)
+    assert stamps == [1020, 1000, 1020, 1000, None]
