@@ -233,13 +233,28 @@ def _with_link(args: argparse.Namespace, mission):
                              origin="--link-loss/--link-delay-ms/--link-jitter-ms")
 
 
-def _fly(args: argparse.Namespace) -> int:
-    from groundstation.app.flight import FlyOptions, fly
+def _run_exit_code(exc: BaseException) -> int | None:
+    """DESIGN's exit code for an error that flying a mission raises (a flight, an experiment's, a
+    sweep's): 2 bad input (mission, signing key, run directory, a SITL that refused its options),
+    3 no link (no vehicle, a link that failed, a SITL that did not start); None for any other."""
     from groundstation.app.rundir import RunDirError
     from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError, SigningKeyError, load_signing_key
-    from groundstation.app.preflight import NotReadyError
+    from groundstation.link.connection import LinkError, SigningKeyError
     from groundstation.link.session import NoLinkError
+
+    if isinstance(exc, (MissionError, SigningKeyError, RunDirError)):
+        return EXIT_BAD_INPUT
+    if isinstance(exc, (NoLinkError, LinkError)):
+        return EXIT_NO_LINK
+    if isinstance(exc, SitlError):
+        return EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK
+    return None
+
+
+def _fly(args: argparse.Namespace) -> int:
+    from groundstation.app.flight import FlyOptions, fly
+    from groundstation.app.preflight import NotReadyError
+    from groundstation.link.connection import SigningKeyError, load_signing_key
 
     cmd = "gcs fly"
     try:
@@ -290,18 +305,15 @@ def _fly(args: argparse.Namespace) -> int:
                          console=console, prior_map=prior_map)
     try:
         result = fly(mission, options)
-    except (MissionError, SigningKeyError, RunDirError) as exc:
-        return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except (NoLinkError, NotReadyError) as exc:
+    except NotReadyError as exc:
         return _error(cmd, str(exc), EXIT_NO_LINK)
-    except LinkError as exc:
-        return _error(cmd, str(exc), EXIT_NO_LINK)
-    except SitlError as exc:
-        return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
     except KeyboardInterrupt as exc:
         return _error(cmd, interrupt_reason(exc), interrupt_exit_code(exc))
-    except Exception as exc:  # a bug: still one line, with the type
-        return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
+    except Exception as exc:
+        code = _run_exit_code(exc)
+        if code is None:  # a bug: still one line, with the type
+            return _error(cmd, f"internal error: {type(exc).__name__}: {exc}", EXIT_INTERNAL)
+        return _error(cmd, str(exc), code)
     try:
         from groundstation.app import report
         report.print_summary(result.run_dir, console, show_warnings=False)  # the display showed each once
@@ -316,10 +328,6 @@ def _fly(args: argparse.Namespace) -> int:
 def _experiment(args: argparse.Namespace) -> int:
     """``gcs experiment``: returns the exit code (0 done, 2 bad input, 3 no link, 4 a flight aborted)."""
     from groundstation.app import experiment, experiment_plots
-    from groundstation.app.rundir import RunDirError
-    from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError, SigningKeyError
-    from groundstation.link.session import NoLinkError
 
     cmd = "gcs experiment"
     if not args.sitl:
@@ -349,12 +357,11 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_INTERNAL)
     except experiment.ExperimentError as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except (MissionError, SigningKeyError, RunDirError) as exc:
-        return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except (NoLinkError, LinkError) as exc:
-        return _error(cmd, str(exc), EXIT_NO_LINK)
-    except SitlError as exc:
-        return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    except Exception as exc:
+        code = _run_exit_code(exc)
+        if code is None:
+            raise
+        return _error(cmd, str(exc), code)
     finally:
         pool.close()
     experiment.print_summary(result.data, console)
@@ -369,10 +376,6 @@ def _sweep(args: argparse.Namespace) -> int:
     from groundstation.app import sweep, sweep_plots
     from groundstation.app.experiment import ExperimentError, TickMismatchError
     from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
-    from groundstation.app.rundir import RunDirError
-    from groundstation.app.sitl_process import SitlError
-    from groundstation.link.connection import LinkError, SigningKeyError
-    from groundstation.link.session import NoLinkError
 
     cmd = "gcs sweep"
     try:
@@ -391,12 +394,13 @@ def _sweep(args: argparse.Namespace) -> int:
         return _error(cmd, str(exc), EXIT_INTERRUPTED)
     except TickMismatchError as exc:
         return _error(cmd, str(exc), EXIT_INTERNAL)
-    except (sweep.SweepError, ExperimentError, MissionError, SigningKeyError, RunDirError) as exc:
+    except (sweep.SweepError, ExperimentError) as exc:
         return _error(cmd, str(exc), EXIT_BAD_INPUT)
-    except (NoLinkError, LinkError) as exc:
-        return _error(cmd, str(exc), EXIT_NO_LINK)
-    except SitlError as exc:
-        return _error(cmd, str(exc), EXIT_BAD_INPUT if exc.returncode == 2 else EXIT_NO_LINK)
+    except Exception as exc:
+        code = _run_exit_code(exc)
+        if code is None:
+            raise
+        return _error(cmd, str(exc), code)
     finally:
         pool.close()
     for f in result.files:

@@ -51,7 +51,7 @@ def save_map(path: str | os.PathLike, dmap: DisturbanceMap, meta: dict | None = 
     except (TypeError, ValueError) as exc:
         raise MapFileError(path, f"meta is not JSON-serialisable: {exc}") from exc
     arrays = dmap.arrays()
-    for name, values in (getattr(dmap, "extra", None) or {}).items():
+    for name, values in dmap.extra.items():
         arrays[name] = np.asarray(values, dtype=float)
     try:
         write_atomic(path, lambda f: np.savez(f, meta=np.array(meta_json), **arrays))
@@ -115,6 +115,5 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
         if not isinstance(meta, dict):
             raise MapFileError(path, f"meta is a JSON {type(meta).__name__}, expected an object")
     dmap = DisturbanceMap.from_arrays(meta=meta, **data)
-    if extra:
-        dmap.extra = {k: v.astype(float) for k, v in extra.items()}
+    dmap.extra = {k: v.astype(float) for k, v in extra.items()}
     return dmap

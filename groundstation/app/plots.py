@@ -85,7 +85,7 @@ def read_map(path: str | os.PathLike) -> MapData:
         dmap = load_map(path)
     except MapFileError as exc:
         raise RunFileError(str(exc)) from None
-    extra = getattr(dmap, "extra", None) or {}
+    extra = dmap.extra
     return MapData(path, np.array(dmap.pos_ned_m, dtype=float), np.array(dmap.force_ned_n, dtype=float),
                    np.array(dmap.torque_frd_nm, dtype=float), np.array(dmap.vel_ned_m_s, dtype=float),
                    np.array(dmap.t_s, dtype=float), dict(dmap.meta), extra.get("trips"), extra.get("force_std_ned_n"))

@@ -32,6 +32,7 @@ Per tick in ``fly`` (docs/control.md for the method):
 from __future__ import annotations
 
 import collections
+import functools
 import math
 from pathlib import Path
 
@@ -397,11 +398,15 @@ class FlightRunner:
 
         if phase == "outbound" and flying:
             self.files.record(t, s.pos_ned_m, vel, fd_est, tau_filt)
-            if self.estimate.observer is not None and self.estimate.observer.started:
-                self._record_var += (self.estimate.mass_kg * self.estimate.observer.value_std_m_s2) ** 2
+            obs = self.estimate.observer
+            if obs is not None and obs.started:
+                self._record_var += (self.estimate.mass_kg * obs.value_std_m_s2) ** 2
                 self._record_var_n += 1
-                self.files.map_meta["estimate_std_n"] = [float(x) for x in np.sqrt(self._record_var / self._record_var_n)]
         elif phase == "hold":
+            if self._record_var_n and not self.files.map_complete:
+                # the record's own error (method.trips), in the map's meta before it is completed
+                self.files.map_meta["estimate_std_n"] = [float(x) for x in
+                                                         np.sqrt(self._record_var / self._record_var_n)]
             self.files.complete_map()
             if self.prior_map is not None and self.trips is None and self.files.map_complete:
                 self._merge_prior()
@@ -489,8 +494,9 @@ class FlightRunner:
                  f"{self.trips['mean_trips']:.1f} trips per location on average; {self.trips['forgotten']} "
                  "locations where the flow changed start again")
 
-    @property
+    @functools.cached_property
     def _takeoff_end_s(self) -> float:
+        """When the take-off (its hover at A) ends, s: read once, the reference is fixed at arming."""
         return self.reference.phase_times["takeoff"][1]
 
     def _velocity_facts(self) -> dict:

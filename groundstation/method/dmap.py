@@ -114,6 +114,9 @@ class DisturbanceMap:
 
     def __init__(self, meta: dict | None = None):
         self.meta: dict = dict(meta or {})
+        # per-sample arrays beyond MAP_ARRAYS, by file name: a map merged over trips carries its
+        # trip count and spread (method.trips.TRIP_ARRAYS); map.npz writes and reads them
+        self.extra: dict[str, np.ndarray] = {}
         self._n = 0
         self._cap = _INITIAL_CAPACITY
         self._data = {name: np.empty((self._cap, w) if w else self._cap) for name, w in MAP_ARRAYS.items()}
@@ -196,7 +199,9 @@ class DisturbanceMap:
 
     def copy(self) -> "DisturbanceMap":
         """An independent copy (e.g. to save from another thread while recording goes on)."""
-        return DisturbanceMap.from_arrays(meta=self.meta, **self.arrays())
+        m = DisturbanceMap.from_arrays(meta=self.meta, **self.arrays())
+        m.extra = {k: np.array(v, dtype=float) for k, v in self.extra.items()}
+        return m
 
     @classmethod
     def from_arrays(cls, t_s, pos_ned_m, vel_ned_m_s, force_ned_n, torque_frd_nm,

@@ -70,8 +70,7 @@ def record_error_n(dmap: DisturbanceMap) -> np.ndarray:
 
 
 def _extra(dmap: DisturbanceMap, name: str, default: np.ndarray) -> np.ndarray:
-    extra = getattr(dmap, "extra", None) or {}
-    return np.asarray(extra[name], dtype=float) if name in extra else default
+    return np.asarray(dmap.extra[name], dtype=float) if name in dmap.extra else default
 
 
 def merge_trips(prior: DisturbanceMap, trip: DisturbanceMap, *, k: int, max_distance_m: float,

@@ -88,7 +88,7 @@ def test_a_merged_map_keeps_its_trips_in_the_file_and_a_bad_one_is_refused(tmp_p
     assert back.extra["force_std_ned_n"] == pytest.approx(merged.extra["force_std_ned_n"])
     plain = tmp_path / "plain.npz"
     save_map(plain, record())
-    assert not getattr(load_map(plain), "extra", None)  # a single trip's record: no trip arrays
+    assert load_map(plain).extra == {}  # a single trip's record: no trip arrays
     bad = tmp_path / "bad.npz"
     arrays = merged.arrays()
     np.savez(bad, trips=np.ones(3), force_std_ned_n=merged.extra["force_std_ned_n"], **arrays)
