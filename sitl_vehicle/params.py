@@ -17,6 +17,23 @@ from typing import Any, Mapping
 import yaml
 
 DEFAULT_PARAMS_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "vehicle_params.yaml")
+AIRFRAMES_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "airframes")
+
+
+def airframe_names() -> list[str]:
+    """The packaged airframe files (``sitl_vehicle/airframes/*.yaml``) by name."""
+    try:
+        return sorted(f[:-5] for f in os.listdir(AIRFRAMES_DIR) if f.endswith(".yaml"))
+    except OSError:
+        return []
+
+
+def resolve_params_path(name_or_path: str) -> str:
+    """A packaged airframe name (``iris``) to its file; anything else is a path, unchanged."""
+    if os.sep not in name_or_path and not name_or_path.endswith((".yaml", ".yml")) \
+            and name_or_path in airframe_names():
+        return os.path.join(AIRFRAMES_DIR, name_or_path + ".yaml")
+    return name_or_path
 
 # PX4 quad X (ROTOR_CONFIG / CA_ROTOR*): motor i at (cos a, sin a) * arm in body FRD (x forward,
 # y right), a = 45 deg, 225 deg, -45 deg, 135 deg for motors 1..4 (front-right, rear-left,
@@ -72,6 +89,15 @@ class VehicleParams:
     imu_vib_blade_pass_at_hover_m_s2: float   # per rotor: blade-pass axial acceleration amplitude at hover
     imu_vib_broadband_density_m_s2_rthz: float  # broadband vibration per axis at hover thrust (scales with thrust)
     gravity_m_s2: float = 9.81
+    # Explicit rotor hub positions (x, y) in body FRD, m, PX4 order; empty: the symmetric quad X
+    # of arm_length_m (an airframe whose arms are not at 45 degrees, e.g. the 3DR Iris, sets it).
+    rotor_layout_xy_frd_m: tuple[tuple[float, float], ...] = ()
+    # How a firmware's normalized motor output u (0..1) becomes a rotor speed (sitl --firmware only,
+    # docs/physics.md "Firmware actuator outputs"): w = u * motor_cmd_speed_scale_rad_s +
+    # motor_armed_idle_speed_rad_s while armed, clipped to the speed of max thrust; 0 disarmed.
+    # A scale of 0 means "the speed of max thrust", sqrt(T_max / 4 / k_eta).
+    motor_cmd_speed_scale_rad_s: float = 0.0
+    motor_armed_idle_speed_rad_s: float = 0.0
 
     # ---- derived -------------------------------------------------------------------------
     @property
@@ -91,7 +117,10 @@ class VehicleParams:
 
     @property
     def rotor_positions_frd_m(self) -> tuple[tuple[float, float, float], ...]:
-        """Rotor hub positions (x, y, z) in body FRD relative to the centre of mass, PX4 order 1..4."""
+        """Rotor hub positions (x, y, z) in body FRD relative to the centre of mass, PX4 order 1..4:
+        ``rotor_layout_xy_frd_m`` where given, else the symmetric quad X of ``arm_length_m``."""
+        if self.rotor_layout_xy_frd_m:
+            return tuple((float(x), float(y), self.rotor_plane_z_frd_m) for x, y in self.rotor_layout_xy_frd_m)
         return tuple(
             (
                 self.arm_length_m * math.cos(math.radians(a)),
@@ -114,6 +143,11 @@ class VehicleParams:
         return math.sqrt(self.hover_thrust_per_motor_n / self.rotor_thrust_coeff_n_s2_rad2)
 
     @property
+    def max_rotor_speed_rad_s(self) -> float:
+        """Rotor speed of a motor's maximum thrust, rad/s: sqrt((T_max / 4) / k_eta)."""
+        return math.sqrt(self.max_thrust_per_motor_n / self.rotor_thrust_coeff_n_s2_rad2)
+
+    @property
     def prop_disk_area_m2(self) -> float:
         """Area of one rotor disk, m^2."""
         return math.pi * 0.25 * self.prop_diameter_m ** 2
@@ -127,6 +161,7 @@ class VehicleParams:
 
 _FIELDS = {f.name: f for f in dataclasses.fields(VehicleParams)}
 _VECTOR_KEYS = {"inertia_kg_m2", "body_area_frd_m2"}
+_LAYOUT_KEYS = {"rotor_layout_xy_frd_m"}
 _BOOL_KEYS = {"imu_vibration_enabled"}
 _INT_KEYS = {"prop_blade_count"}
 # Keys that must be strictly positive; everything else only finite (rotor_plane_z_frd_m may be < 0,
@@ -136,7 +171,7 @@ _POSITIVE_KEYS = {
     "rotor_thrust_coeff_n_s2_rad2", "gravity_m_s2", "inertia_kg_m2", "mocap_rate_hz",
     "imu_accel_bias_correlation_time_s", "imu_gyro_bias_correlation_time_s", "prop_blade_count",
 }
-_NONNEGATIVE_KEYS = set(_FIELDS) - _POSITIVE_KEYS - _BOOL_KEYS - {"rotor_plane_z_frd_m"}
+_NONNEGATIVE_KEYS = set(_FIELDS) - _POSITIVE_KEYS - _BOOL_KEYS - _LAYOUT_KEYS - {"rotor_plane_z_frd_m"}
 _ENTRY_KEYS = {"value", "unit", "source"}
 
 
@@ -150,6 +185,8 @@ def _check_value(file: str, key: str, raw: Any) -> Any:
         if not isinstance(raw, bool):
             raise ParamsError(file, key, f"must be true or false, got {raw!r}")
         return raw
+    if key in _LAYOUT_KEYS:
+        return _check_layout(file, key, raw)
     if key in _INT_KEYS:
         if not (_is_number(raw) and float(raw).is_integer() and raw >= 1):
             raise ParamsError(file, key, f"must be a whole number >= 1, got {raw!r}")
@@ -170,6 +207,22 @@ def _check_value(file: str, key: str, raw: Any) -> Any:
         if key in _NONNEGATIVE_KEYS and v < 0.0:
             raise ParamsError(file, key, f"must be >= 0, got {raw!r}")
     return values if key in _VECTOR_KEYS else values[0]
+
+
+def _check_layout(file: str, key: str, raw: Any) -> tuple[tuple[float, float], ...]:
+    """Four finite (x, y) pairs, or an empty list (the symmetric layout)."""
+    if isinstance(raw, (list, tuple)) and len(raw) == 0:
+        return ()
+    ok = (isinstance(raw, (list, tuple)) and len(raw) == 4
+          and all(isinstance(r, (list, tuple)) and len(r) == 2 and all(_is_number(v) for v in r) for r in raw))
+    if not ok:
+        raise ParamsError(file, key, f"must be 4 [x, y] pairs (m, body FRD, PX4 order) or [], got {raw!r}")
+    pairs = tuple((float(r[0]), float(r[1])) for r in raw)
+    if not all(math.isfinite(v) for r in pairs for v in r):
+        raise ParamsError(file, key, f"must be finite, got {raw!r}")
+    if any(math.hypot(x, y) <= 0.0 for x, y in pairs):
+        raise ParamsError(file, key, f"a rotor cannot sit on the centre of mass, got {raw!r}")
+    return pairs
 
 
 def _read_entries(file: str, data: Any, require_form: bool) -> dict[str, Any]:

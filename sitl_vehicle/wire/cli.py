@@ -4,6 +4,11 @@
          [--signing-key-file F] [--spawn N,E[,D]] [--params FILE] [--[no-]vibration]
          [--home LAT,LON,ALT] [--link-loss P] [--link-delay-ms D] [--link-jitter-ms J]
          [--parent-pid PID] [--allow-other-senders]
+    sitl --firmware px4|ardupilot [--firmware-url URL] [--truth-url URL] [--speed X]
+         [--world ...] [--seed N] [--spawn ...] [--params FILE|iris] [--home ...] [--parent-pid PID]
+
+With ``--firmware``, sitl is the physics of a real PX4 or ArduPilot SITL build (which serves
+the MAVLink API itself): sitl_vehicle/firmware/.
 
 Exit codes: 0 stopped by SIGINT/SIGTERM (or its parent's exit, ``--parent-pid``); 2 bad input
 (the message names the file/option, the key and the problem).
@@ -154,6 +159,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-other-senders", action="store_true", help="while one system flies the vehicle in "
                    "OFFBOARD, accept setpoints and commands from other system ids too, as PX4 does (default: "
                    "refuse them with a STATUSTEXT)")
+    fw = p.add_argument_group("firmware", "run only the physics, wind and sensors, for a real PX4 or ArduPilot "
+                              "SITL build that does the control, estimation and MAVLink (docs/guide.md "
+                              "\"Real firmware on windback's physics\")")
+    fw.add_argument("--firmware", choices=("px4", "ardupilot"), help="px4: accept PX4's simulator_mavlink on "
+                    "TCP (PX4_SIM_MODEL=none_iris); ardupilot: answer arducopter --model JSON on UDP")
+    fw.add_argument("--firmware-url", help="where the firmware reaches the physics: tcp:HOST:PORT for px4 "
+                    "(default tcp:127.0.0.1:4560), udp:HOST:PORT for ardupilot (default udp:127.0.0.1:9002)")
+    fw.add_argument("--truth-url", default=None, help="the truth link (DEBUG_VECT TRUE_FD, TRUE_POS) to the "
+                    "ground station (default udpout:127.0.0.1:14600; 'none' disables it)")
+    fw.add_argument("--speed", type=float, default=1.0, help="px4: simulated seconds per wall second, 0 = as "
+                    "fast as PX4 answers (default 1, real time; ArduPilot paces itself with its --speedup)")
     radio = p.add_argument_group("radio link", "applied to every datagram, both ways, on both links; in "
                                  "lockstep the delay runs on the vehicle's clock (docs/wire.md \"Radio link\")")
     radio.add_argument("--link-loss", type=float, default=0.0, metavar="P",
@@ -189,17 +205,22 @@ def join_number_lists(argv: Sequence[str]) -> list[str]:
 
 
 def vehicle_params(args: argparse.Namespace):
-    """The vehicle's parameters: ``--params`` (or the packaged file), then ``--[no-]vibration``.
+    """The vehicle's parameters: ``--params`` (a file, or a packaged airframe name such as
+    ``iris``; default the packaged vehicle_params.yaml), then ``--[no-]vibration``.
     Raises ParamsError."""
-    from sitl_vehicle.params import load_params
+    from sitl_vehicle.params import load_params, resolve_params_path
     overrides = None if args.vibration is None else {"imu_vibration_enabled": bool(args.vibration)}
-    return load_params(args.params, overrides=overrides)
+    path = None if args.params is None else resolve_params_path(args.params)
+    return load_params(path, overrides=overrides)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = join_number_lists(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)          # exits 2 on unknown options / bad types
+    if args.firmware:
+        from sitl_vehicle.firmware.run import run_firmware
+        return run_firmware(args)
     # the physics packages are imported here so that --help stays fast
     from sitl_vehicle.params import ParamsError
     from sitl_vehicle.physics.wind import WorldError, load_world

@@ -1,0 +1,126 @@
+"""``sitl --firmware px4|ardupilot``: windback's physics, wind and sensors for a real firmware.
+
+Parses the firmware options, builds the physics and the bridge, and runs it until SIGINT or
+SIGTERM (or the ``--parent-pid`` process's exit). Exit codes as ``sitl``: 0 stopped, 2 bad
+input, 3 the firmware connection failed (PX4 never connected or stopped answering).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import sys
+
+from sitl_vehicle.wire.errors import CliValueError, WireError
+
+DEFAULT_TRUTH_URL = "udpout:127.0.0.1:14600"
+DEFAULT_FIRMWARE_URL = {"px4": "tcp:127.0.0.1:4560", "ardupilot": "udp:127.0.0.1:9002"}
+EXIT_BAD_INPUT = 2
+EXIT_FIRMWARE_LINK = 3
+
+
+def parse_firmware_url(firmware: str, text: str) -> tuple[str, int]:
+    """``tcp:HOST:PORT`` (px4) or ``udp:HOST:PORT`` (ardupilot) to (host, port)."""
+    want = "tcp" if firmware == "px4" else "udp"
+    parts = text.strip().split(":")
+    if len(parts) != 3 or parts[0] != want:
+        raise CliValueError("--firmware-url", text, f"expected {want}:HOST:PORT for --firmware {firmware}")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise CliValueError("--firmware-url", text, "port must be a number") from None
+    if not 0 <= port <= 65535:
+        raise CliValueError("--firmware-url", text, "port must be in 0..65535")
+    return parts[1], port
+
+
+def _refuse_own_autopilot_options(args: argparse.Namespace) -> None:
+    """Options that configure windback's own autopilot or its links mean nothing with a firmware."""
+    if args.lockstep:
+        raise CliValueError("--lockstep", "", "the firmware and the physics run in lockstep with each other; "
+                            "--lockstep (per ground-station setpoint) applies to windback's own autopilot only")
+    if args.signing_key_file:
+        raise CliValueError("--signing-key-file", args.signing_key_file, "signing is the firmware's (its own parameters)")
+    if args.link_loss or args.link_delay_ms or args.link_jitter_ms:
+        raise CliValueError("--link-loss/--link-delay-ms/--link-jitter-ms", "",
+                            "the radio model sits on windback's own vehicle links; with a firmware, put it between "
+                            "the firmware and the ground station")
+
+
+def run_firmware(args: argparse.Namespace) -> int:
+    from sitl_vehicle.firmware import FirmwareLinkError
+    from sitl_vehicle.firmware.physics import FirmwarePhysics
+    from sitl_vehicle.firmware.truth import TruthLink
+    from sitl_vehicle.params import ParamsError
+    from sitl_vehicle.physics.wind import WorldError, load_world
+    from sitl_vehicle.wire.cli import parse_home, parse_spawn, vehicle_params, watch_parent
+    from sitl_vehicle.wire.geo import LocalProjection
+    from sitl_vehicle.wire.link import parse_link_url
+
+    try:
+        _refuse_own_autopilot_options(args)
+        if args.seed < 0:
+            raise CliValueError("--seed", str(args.seed), "must be >= 0")
+        if not (math.isfinite(args.speed) and args.speed >= 0.0):
+            raise CliValueError("--speed", str(args.speed), "must be >= 0 (0: as fast as the firmware answers)")
+        listen = parse_firmware_url(args.firmware, args.firmware_url or DEFAULT_FIRMWARE_URL[args.firmware])
+        truth_text = DEFAULT_TRUTH_URL if args.truth_url is None else args.truth_url
+        truth_url = None if truth_text.strip().lower() in ("", "none") else parse_link_url(truth_text)
+        spawn = parse_spawn(args.spawn)
+        home = parse_home(args.home)
+        params = vehicle_params(args)
+        world = load_world(args.world, seed=args.seed)
+        physics = FirmwarePhysics(params, world, seed=args.seed, spawn_ned_m=spawn,
+                                  spawn_yaw_rad=math.radians(args.spawn_yaw_deg))
+    except (WireError, ParamsError, WorldError) as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    def log(line: str) -> None:
+        print(line, flush=True)
+
+    try:
+        truth = TruthLink(truth_url) if truth_url is not None else None
+        if args.firmware == "px4":
+            from sitl_vehicle.firmware.px4 import Px4Bridge
+            bridge = Px4Bridge(physics, LocalProjection(home), listen=listen, speed=args.speed,
+                               truth=truth, log=log)
+        else:
+            from sitl_vehicle.firmware.ardupilot import ArduPilotBridge
+            bridge = ArduPilotBridge(physics, listen=listen, truth=truth, log=log)
+    except OSError as exc:
+        print(f"sitl: cannot open the firmware link {listen[0]}:{listen[1]}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    def _stop(signum: int, frame: object) -> None:
+        bridge.stop()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    if args.parent_pid is not None:
+        def _parent_exited(message: str) -> None:
+            print(f"sitl: {message}: stopping", flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)
+        watch_parent(args.parent_pid, _parent_exited)
+
+    print(f"sitl ready: firmware {args.firmware} on {listen[0]}:{listen[1]}; world {world.name}; "
+          f"airframe {args.params or 'windback'} ({params.mass_kg:g} kg, {params.max_thrust_total_n:g} N); "
+          f"truth {truth_text}; seed {args.seed}", flush=True)
+    code = 0
+    try:
+        bridge.run()
+    except FirmwareLinkError as exc:
+        print(f"sitl: firmware link: {exc}", file=sys.stderr, flush=True)
+        code = EXIT_FIRMWARE_LINK
+    finally:
+        st = bridge.stats
+        print(f"sitl stopped: firmware {args.firmware}, simulated {physics.t_s:.3f} s, {physics.steps} steps, "
+              f"{getattr(st, 'actuator_messages', getattr(st, 'packets', 0))} firmware messages"
+              f"{', truth samples ' + str(truth.sent) if truth is not None else ''}", flush=True)
+        if truth is not None:
+            truth.close()
+    return code
+
+
+__all__ = ["run_firmware", "parse_firmware_url", "DEFAULT_TRUTH_URL", "DEFAULT_FIRMWARE_URL"]
