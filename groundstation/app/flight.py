@@ -95,8 +95,57 @@ def _make_display(options: FlyOptions, console):
     return dashboard.make_display(options.dashboard, console)
 
 
+FIRMWARE_CONNECT_TIMEOUT_S = 30.0
+"""Wall seconds for a firmware started with ``--sitl`` to open its MAVLink port (ArduPilot's TCP
+5760 opens within a second of launch; PX4's UDP link needs no connection)."""
+
+
+def _open_firmware(mission: Mission, options: FlyOptions, say):
+    """``--sitl`` with ``sitl.firmware``: the physics and the firmware (firmware_rig), and the
+    mission's connection to the firmware. The truth link's transport rides on the rig."""
+    from groundstation.app.firmware_rig import FirmwareConfig, FirmwareRig
+
+    if options.lockstep:
+        raise SitlError("--lockstep flies windback's own autopilot; a firmware and the physics run in lockstep "
+                        "with each other at real time (drop --lockstep)")
+    truth = PymavlinkTransport("udpin:127.0.0.1:0")
+    a = mission.route.a_ned_m
+    s = mission.sitl
+    cfg = FirmwareConfig(firmware=s.firmware, world=s.world, seed=s.seed, spawn_ned_m=(a[0], a[1]),
+                         truth_url=f"udpout:127.0.0.1:{truth.local_port}", airframe=s.airframe or "iris",
+                         vibration=s.vibration)
+    try:
+        rig = FirmwareRig(cfg, list(options.sitl_command) if options.sitl_command else None)
+    except BaseException:
+        truth.close()
+        raise
+    rig.truth_transport = truth
+    say(f"starting {s.firmware} firmware on windback's physics: world {cfg.world}, airframe {cfg.airframe}, "
+        f"seed {cfg.seed}")
+    try:
+        rig.start()
+        deadline = time.monotonic() + FIRMWARE_CONNECT_TIMEOUT_S
+        while True:
+            try:
+                transport = PymavlinkTransport(mission.connection)
+                break
+            except LinkError:
+                rig.check()
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+    except BaseException:
+        rig.stop()
+        rig.cleanup_log()
+        truth.close()
+        raise
+    return transport, mission.connection, rig
+
+
 def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say):
     """The transport, its URL and the SITL child (``--sitl``; None otherwise), started."""
+    if options.sitl and mission.sitl.firmware is not None:
+        return _open_firmware(mission, options, say)
     if options.sitl:
         transport = PymavlinkTransport("udpin:127.0.0.1:0")
         port = transport.local_port
@@ -167,6 +216,9 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         transport, url, sitl = _open_link(mission, options, key_file, say)
         connection = Connection(transport, tlog_path=run_dir / rundir.TLOG_FILE, signing_key=signing_key)
         session = Session(connection)
+        truth = getattr(sitl, "truth_transport", None)
+        if truth is not None:  # a firmware's physics sends TRUE_FD on a link of its own
+            session.add_source(Connection(truth))
         telemetry = Telemetry(session)
         session.decode_only_handled()
         timeout_s = options.heartbeat_timeout_s or (SITL_HEARTBEAT_TIMEOUT_S if options.sitl else HEARTBEAT_TIMEOUT_S)
@@ -232,6 +284,9 @@ def _finish(connection: Connection | None, sitl: SitlProcess | None) -> None:
     if sitl is not None:
         sitl.stop()
         sitl.cleanup_log()
+        truth = getattr(sitl, "truth_transport", None)
+        if truth is not None:
+            truth.close()
 
 
 __all__ = ["FlyOptions", "FlightResult", "FlightRunner", "fly", "Abort", "NoLinkError", "LinkError", "SitlError",

@@ -83,6 +83,10 @@ class VehicleSpec:
     thrust_scale: bool = True
 
 
+FIRMWARES = ("px4", "ardupilot")
+"""Firmwares ``sitl --firmware`` can be the physics of (mission key ``sitl.firmware``)."""
+
+
 @dataclass(frozen=True)
 class SitlSpec:
     """Used only with ``gcs fly --sitl`` and ``gcs experiment``: the SITL's world and noise seed,
@@ -97,6 +101,12 @@ class SitlSpec:
     link_delay_ms: float = 0.0
     link_jitter_ms: float = 0.0
     vibration: bool | None = None
+    # A real firmware on windback's physics (``sitl --firmware``): "px4" or "ardupilot", started
+    # from PX4_SITL_ROOTFS / ARDUPILOT_SITL_BIN; None: windback's own onboard autopilot.
+    firmware: str | None = None
+    # The physics' airframe (``sitl --params``): a packaged name or a file; None: "iris" with a
+    # firmware (the airframe both firmwares ship gains for), windback's own vehicle without.
+    airframe: str | None = None
 
 
 @dataclass(frozen=True)

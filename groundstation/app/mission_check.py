@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from groundstation.app.mission import (LOOKUPS, MAX_LAG_S, MAX_LINK_TIMEOUT_S, MAX_LOOKAHEAD_S, NAME_RE,
-                                       RETURN_MODES, ROTOR_DRAG_MAX_1_S, ControllerSpec, EstimatorSpec, MapSpec,
+                                       FIRMWARES, RETURN_MODES, ROTOR_DRAG_MAX_1_S, ControllerSpec, EstimatorSpec, MapSpec,
                                        Mission, MissionError, OutboundSpec, ReturnSpec, RouteSpec, SafetySpec,
                                        SitlSpec, VehicleSpec)
 from groundstation.link.connection import ConnectionUrlError, SigningKeyError, load_signing_key, parse_connection_url
@@ -163,7 +163,8 @@ _VEHICLE = Record(VehicleSpec, {
 })
 _SITL_RECORD = Record(SitlSpec, {"world": Text(), "seed": Integer(ge=0), "link_loss": Number(ge=0.0, lt=1.0),
                                  "link_delay_ms": Number(ge=0.0), "link_jitter_ms": Number(ge=0.0),
-                                 "vibration": _boolean})
+                                 "vibration": _boolean, "firmware": Nullable(Choice(FIRMWARES)),
+                                 "airframe": Nullable(Text())})
 
 
 def _sitl(c: Checker, value: Any, key: str) -> SitlSpec:
@@ -241,6 +242,9 @@ def mission_from_dict(data: Any, path: str = "<mission>") -> Mission:
     for k, p in zip(_point_keys("route", data["route"]), mission.route.points_ned_m):
         if not safety.inside(p):
             raise c.fail(k, f"{list(p)} is outside the geofence {list(lo)} .. {list(hi)}")
+    fw = mission.sitl.firmware
+    if fw is not None and mission.autopilot != fw:
+        raise c.fail("sitl.firmware", f"{fw} firmware is flown with autopilot: {fw}, got autopilot: {mission.autopilot}")
     if -mission.takeoff_altitude_m < lo[2]:
         raise c.fail("takeoff_altitude_m", f"{mission.takeoff_altitude_m:g} m climbs above the geofence's top "
                                            f"(geofence_min_ned_m[2] = {lo[2]:g})")

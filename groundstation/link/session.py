@@ -165,6 +165,7 @@ class Session:
         self.command_timeout_s = command_timeout_s
         self.command_retries = command_retries
         self._handlers: dict[str, list[Handler]] = {}
+        self.sources: list[Connection] = []
         self._pending: list[PendingCommand] = []
         self._next_heartbeat_s = -float("inf")
         self._params: dict[str, float] = {}
@@ -211,12 +212,20 @@ class Session:
         """
         self.service()
         n = self._dispatch(self.connection.receive())
+        for extra in self.sources:
+            self._dispatch(extra.receive())
         if n == 0 and timeout_s > 0.0:
             wait_s = min(timeout_s, max(0.0, self._next_heartbeat_s - self.clock()))
             if self.connection.wait(wait_s):
                 n = self._dispatch(self.connection.receive())
             self.service()
         return n
+
+    def add_source(self, connection: Connection) -> None:
+        """A receive-only connection whose messages are handled as the vehicle's (the truth link
+        of windback's physics under a firmware, which the firmware does not relay). Never
+        written to; closed with the session."""
+        self.sources.append(connection)
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.05) -> bool:
         """Poll until ``predicate()`` is true or ``timeout_s`` (wall clock) has passed."""

@@ -4,13 +4,13 @@ station on a MAVLink link of its own (a firmware does not relay our DEBUG_VECTs)
 Carries, at TRUTH_RATE_HZ of simulated time, stamped with the physics' time in us: DEBUG_VECT
 ``TRUE_FD`` (the true disturbance force, N, NED, as windback's own vehicle sends it) and
 DEBUG_VECT ``TRUE_POS`` (the true position, m, NED: what the firmware's estimate is judged
-against), plus HEARTBEAT once per wall second so that a listener knows the link is alive. The ground station reads it with the mission's
-``sitl.truth_url`` (docs/wire.md "Truth link").
+against). No HEARTBEAT: the link is one-way and its listener merges it with the firmware's own
+link, where a second heartbeat of the same system id would be taken for the vehicle's.
+``gcs fly --sitl`` with a firmware opens a port for it and passes it as ``sitl --truth-url``
+(docs/wire.md "Truth link").
 """
 
 from __future__ import annotations
-
-import time
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -22,7 +22,6 @@ TRUTH_RATE_HZ = 50.0
 #: Component id of the truth link's messages: MAV_COMP_ID_ONBOARD_COMPUTER (191), the id a
 #: companion computer on the vehicle would use, so that it is never taken for the autopilot.
 TRUTH_COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-HEARTBEAT_PERIOD_S = 1.0
 
 
 class TruthLink:
@@ -32,18 +31,10 @@ class TruthLink:
         self.link = Link("truth", url, system_id=system_id, component_id=TRUTH_COMPONENT_ID)
         self._period_us = int(round(1e6 / TRUTH_RATE_HZ))
         self._next_us = 0
-        self._next_heartbeat = 0.0
         self.sent = 0
 
     def maybe_send(self, t_us: int, truth: TruthSample) -> None:
-        now = time.monotonic()
-        if now >= self._next_heartbeat:
-            self._next_heartbeat = now + HEARTBEAT_PERIOD_S
-            self.link.send(mavlink.MAVLink_heartbeat_message(
-                mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
-                mavlink.MAV_STATE_ACTIVE, 3))
         if t_us < self._next_us:
-            self.link.flush()
             return
         self._next_us = t_us - t_us % self._period_us + self._period_us
         f = truth.force_ned_n
