@@ -98,6 +98,11 @@ class VehicleParams:
     # A scale of 0 means "the speed of max thrust", sqrt(T_max / 4 / k_eta).
     motor_cmd_speed_scale_rad_s: float = 0.0
     motor_armed_idle_speed_rad_s: float = 0.0
+    # Sensors a firmware needs besides the IMU (sitl --firmware only): white noise on the
+    # barometer's pressure and on each magnetometer axis. A firmware rejects a sensor whose
+    # readings repeat exactly (PX4: "STALE"), so neither may be zero there.
+    baro_noise_pa: float = 1.0
+    mag_noise_density_gauss_rthz: float = 4.0e-4
 
     # ---- derived -------------------------------------------------------------------------
     @property

@@ -119,3 +119,13 @@ imu_vib_broadband_density_m_s2_rthz:
   value: 0.035
   unit: "m/s^2/sqrt(Hz) per axis at hover thrust (scales with the total thrust)"
   source: "PX4 EKF2_ACC_NOISE default 0.35 m/s^2 per 10 ms EKF step (the in-flight accelerometer noise PX4's estimator is tuned for) as a density, 0.35 x sqrt(0.01 s); docs/physics.md \"Vibration\""
+
+# Used only when a real firmware flies windback's physics (sitl --firmware):
+baro_noise_pa:
+  value: 1.0
+  unit: "Pa (standard deviation of each pressure sample)"
+  source: "PX4-SITL_gazebo-classic gazebo_barometer_plugin (1 Pa RMS)"
+mag_noise_density_gauss_rthz:
+  value: 4.0e-4
+  unit: "gauss/sqrt(Hz) per axis"
+  source: "PX4-SITL_gazebo-classic gazebo_magnetometer_plugin kDefaultNoiseDensity"

@@ -19,11 +19,15 @@ the square of the output, which is what PX4's and ArduPilot's thrust-curve param
 Sensors other than the IMU, as a firmware's simulator must provide them:
 
 - magnetometer: the Earth's field at home, a constant NED vector from its declination,
-  inclination and total intensity (``EarthField``), rotated into body FRD, in gauss;
+  inclination and total intensity (``EarthField``), rotated into body FRD, in gauss, with white
+  noise of ``mag_noise_density_gauss_rthz``;
 - barometer: the International Standard Atmosphere (ISO 2533) pressure and temperature at the
-  vehicle's altitude above mean sea level;
+  vehicle's altitude above mean sea level, with white noise of ``baro_noise_pa`` on the pressure.
+  Both noises are needed, not decoration: PX4 rejects a sensor whose value repeats exactly;
 - GNSS: the true position projected to latitude/longitude around home (``LocalProjection``, as
-  PX4's local frame), and the true NED velocity.
+  PX4's local frame), and the true NED velocity;
+- motion capture: the pose with the mocap noise of the parameter file (the paper's rig localised
+  its vehicle this way; a firmware takes it as external vision).
 """
 
 from __future__ import annotations
@@ -32,10 +36,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from sitl_vehicle.params import VehicleParams
 from sitl_vehicle.physics.dynamics import Quadrotor, StepInfo
 from sitl_vehicle.physics.rotation import rotate_ned_to_frd
-from sitl_vehicle.physics.sensors import Imu, RotorVibration
+from sitl_vehicle.physics.sensors import Imu, MocapPose, RotorVibration
 from sitl_vehicle.physics.wind import World
 
 Vec3 = tuple[float, float, float]
@@ -71,6 +77,11 @@ class EarthField:
 def isa_pressure_pa(alt_amsl_m: float) -> float:
     """ISA static pressure at an altitude above mean sea level, Pa (troposphere, below 11 km)."""
     return ISA_P0_PA * (1.0 - ISA_LAPSE_K_M * alt_amsl_m / ISA_T0_K) ** ISA_EXPONENT
+
+
+def isa_altitude_m(pressure_pa: float) -> float:
+    """The ISA altitude of a static pressure, m AMSL (the inverse of isa_pressure_pa)."""
+    return ISA_T0_K / ISA_LAPSE_K_M * (1.0 - (pressure_pa / ISA_P0_PA) ** (1.0 / ISA_EXPONENT))
 
 
 def isa_temperature_c(alt_amsl_m: float) -> float:
@@ -142,7 +153,10 @@ class FirmwarePhysics:
         self.motors = MotorMap(params)
         self._imu = Imu(params, int(seed))
         self._vibration = RotorVibration(params, int(seed)) if params.imu_vibration_enabled else None
+        self._mocap = MocapPose(params, int(seed))
         self.earth_field_ned_gauss = earth_field.ned_gauss
+        # the firmware-only sensors draw from a stream of their own: the IMU's stays as sitl's
+        self._aux_rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([int(seed), 0xBA40])))
         self.t_s = 0.0
         self.steps = 0
         self.accel_frd_m_s2: Vec3 = (0.0, 0.0, -params.gravity_m_s2)
@@ -174,14 +188,30 @@ class FirmwarePhysics:
         return info
 
     # ---- sensors ------------------------------------------------------------------------------
-    @property
-    def mag_frd_gauss(self) -> Vec3:
-        return rotate_ned_to_frd(self.dynamics.q_wxyz, self.earth_field_ned_gauss)
+    def mag_frd_gauss(self, period_s: float = 0.0) -> Vec3:
+        """The magnetometer, gauss, body FRD: one sample averaging ``period_s`` (its noise's
+        standard deviation is density / sqrt(period); 0: the noiseless field)."""
+        m = rotate_ned_to_frd(self.dynamics.q_wxyz, self.earth_field_ned_gauss)
+        if period_s <= 0.0:
+            return m
+        n = self._aux_rng.standard_normal(3) * (self.params.mag_noise_density_gauss_rthz / math.sqrt(period_s))
+        return (m[0] + float(n[0]), m[1] + float(n[1]), m[2] + float(n[2]))
 
-    def baro(self, home_alt_amsl_m: float) -> tuple[float, float, float]:
-        """(absolute pressure hPa, pressure altitude m AMSL, temperature deg C) at the vehicle."""
+    def mocap_pose(self) -> tuple[Vec3, tuple[float, float, float, float]]:
+        """A motion-capture pose of the vehicle now (position NED m, attitude FRD->NED), with the
+        noise of ``mocap_pos_noise_m`` and ``mocap_att_noise_deg``: the paper's rig's localisation."""
+        d = self.dynamics
+        return self._mocap.sample(self.t_s, d.pos_ned_m, d.q_wxyz)
+
+    def baro(self, home_alt_amsl_m: float, noisy: bool = True) -> tuple[float, float, float]:
+        """(absolute pressure hPa, pressure altitude m AMSL, temperature deg C) at the vehicle.
+        The pressure carries the barometer's noise; the altitude is the ISA altitude of that
+        pressure, as a barometer driver reports it."""
         alt = home_alt_amsl_m - self.dynamics.pos_ned_m[2]
-        return isa_pressure_pa(alt) / 100.0, alt, isa_temperature_c(alt)
+        p_pa = isa_pressure_pa(alt)
+        if noisy:
+            p_pa += float(self._aux_rng.standard_normal()) * self.params.baro_noise_pa
+        return p_pa / 100.0, isa_altitude_m(p_pa), isa_temperature_c(alt)
 
     def truth(self) -> TruthSample:
         d = self.dynamics

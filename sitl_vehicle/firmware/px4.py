@@ -5,8 +5,11 @@ connects to a simulator on TCP port 4560 and speaks MAVLink there, as Gazebo cla
 jMAVSim did (docs/wire.md "Firmware bridges"):
 
 - simulator -> PX4: HIL_SENSOR (IMU, magnetometer, barometer) every SENSOR_PERIOD_US of
-  simulated time, HIL_GPS every GPS_PERIOD_US; PX4's clock follows their ``time_usec``
-  (lockstep: PX4 does not run ahead of the simulator);
+  simulated time, HIL_GPS every GPS_PERIOD_US, and the motion-capture pose as ODOMETRY
+  (MAV_ESTIMATOR_TYPE_VISION, frame LOCAL_NED, PX4's external-vision input) every
+  ODOMETRY_PERIOD_US; PX4's clock follows HIL_SENSOR's ``time_usec`` (lockstep: PX4 does not
+  run ahead of the simulator). Whether PX4's estimator fuses GNSS or the pose is PX4's own
+  choice (EKF2_GPS_CTRL, EKF2_EV_CTRL); ``gcs fly --sitl`` sets the paper's rig, the pose;
 - PX4 -> simulator: HIL_ACTUATOR_CONTROLS, motor outputs 0..1 in ``controls[0..3]`` (PX4 motor
   order), armed when ``mode`` has MAV_MODE_FLAG_SAFETY_ARMED.
 
@@ -50,6 +53,13 @@ MAG_PERIOD_US = 20_000
 """Magnetometer update period, us (50 Hz, Gazebo's magnetometer plugin rate)."""
 BARO_PERIOD_US = 20_000
 """Barometer update period, us (50 Hz, Gazebo's barometer plugin rate)."""
+ODOMETRY_PERIOD_US = 20_000
+"""Motion-capture pose period, us: 50 Hz, what a companion computer typically relays from a
+motion-capture system to PX4 (the rig samples at 200 Hz; PX4's estimator fuses at most 50 Hz of
+external vision usefully, its EKF2 predicting at 100 Hz)."""
+GPS_UNIX_EPOCH_US = 1_767_225_600_000_000
+"""HIL_GPS ``time_usec`` is UTC for PX4 (its GPS time): simulated time counted from
+2026-01-01 00:00 UTC, a fixed epoch so that a run does not depend on the wall clock."""
 GPS_EPH_CM = 30
 GPS_EPV_CM = 40
 """Reported GNSS accuracy, cm (an RTK-grade fix, as the true position is sent without noise)."""
@@ -105,13 +115,15 @@ class Px4Bridge:
         t = self.t_us
         a = p.accel_frd_m_s2
         g = p.gyro_frd_rad_s
-        m = p.mag_frd_gauss
-        hpa, alt, temp = p.baro(self.projection.origin.alt_m)
         fields = FIELDS_IMU
+        m = (0.0, 0.0, 0.0)
+        hpa = alt = temp = 0.0
         if t % MAG_PERIOD_US == 0:
             fields |= FIELDS_MAG
+            m = p.mag_frd_gauss(MAG_PERIOD_US / 1e6)
         if t % BARO_PERIOD_US == 0:
             fields |= FIELDS_BARO
+            hpa, alt, temp = p.baro(self.projection.origin.alt_m)
         return mavlink.MAVLink_hil_sensor_message(
             t, a[0], a[1], a[2], g[0], g[1], g[2], m[0], m[1], m[2], hpa, 0.0, alt, temp, fields, 0)
 
@@ -124,14 +136,31 @@ class Px4Bridge:
         ground = math.hypot(vn, ve)
         cog = math.degrees(math.atan2(ve, vn)) % 360.0 if ground > 0.05 else 0.0
         return mavlink.MAVLink_hil_gps_message(
-            self.t_us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+            GPS_UNIX_EPOCH_US + self.t_us, 3, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
             GPS_EPH_CM, GPS_EPV_CM, int(round(ground * 100.0)),
             int(round(vn * 100.0)), int(round(ve * 100.0)), int(round(vd * 100.0)),
             int(round(cog * 100.0)) % 36000, GPS_SATELLITES)
 
+    def _odometry_msg(self) -> mavlink.MAVLink_odometry_message:
+        pos, q = self.physics.mocap_pose()
+        p = self.physics.params
+        var_p = p.mocap_pos_noise_m ** 2
+        var_a = math.radians(p.mocap_att_noise_deg) ** 2
+        cov = [float("nan")] * 21
+        cov[0] = cov[6] = cov[11] = var_p          # x, y, z (upper triangle, row-major)
+        cov[15] = cov[18] = cov[20] = var_a        # roll, pitch, yaw
+        nan = float("nan")
+        return mavlink.MAVLink_odometry_message(
+            self.t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            pos[0], pos[1], pos[2], list(q), nan, nan, nan, nan, nan, nan,
+            cov, [nan] * 21, 0, mavlink.MAV_ESTIMATOR_TYPE_VISION, 100)
+
     def _send(self, msg) -> None:
         assert self._conn is not None
-        self._conn.sendall(msg.pack(self._mav))
+        try:
+            self._conn.sendall(msg.pack(self._mav))
+        except OSError as exc:
+            raise FirmwareLinkError(f"PX4's simulator connection failed: {exc}") from None
 
     # ---- connection ---------------------------------------------------------------------------
     def accept(self, timeout_s: float | None = None) -> None:
@@ -172,7 +201,10 @@ class Px4Bridge:
                 if got or remaining <= 0.0 or self._stop:
                     return got
                 continue
-            data = conn.recv(65536)
+            try:
+                data = conn.recv(65536)
+            except OSError as exc:
+                raise FirmwareLinkError(f"PX4's simulator connection failed: {exc}") from None
             if not data:
                 raise FirmwareLinkError("PX4 closed the simulator connection")
             for msg in self._mav.parse_buffer(data) or ():
@@ -204,6 +236,8 @@ class Px4Bridge:
                 self._send(self._sensor_msg())
                 if self.t_us % GPS_PERIOD_US == 0:
                     self._send(self._gps_msg())
+                if self.t_us % ODOMETRY_PERIOD_US == 0:
+                    self._send(self._odometry_msg())
                 if self.truth is not None:
                     self.truth.maybe_send(self.t_us, p.truth())
                 started = self.stats.first_actuator_t_s is not None

@@ -16,7 +16,7 @@ Integration per step of dt (2 ms at 500 Hz): forces from the state at the start 
 (zero-order hold); position and velocity exact for that constant acceleration; body rate
 explicit Euler; attitude by the exact exponential map of the mean body rate over the step,
 then renormalized; motors by the exact solution of the first-order lag. Steps longer than
-MAX_SUBSTEP_S are split into equal substeps.
+MAX_SUBSTEP_S are split into equal substeps, and the step reports their means.
 """
 
 from __future__ import annotations
@@ -123,10 +123,17 @@ class Quadrotor:
         if dt_s <= MAX_SUBSTEP_S:
             info = self._substep(t_s, dt_s, cmd)
         else:
+            # Several substeps: the step's figures are their means (an IMU integrates over its
+            # whole sample period, so a touchdown in the first substep stays in the sample).
             n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
             h = dt_s / n
-            for k in range(n):
-                info = self._substep(t_s + k * h, h, cmd)
+            infos = [self._substep(t_s + k * h, h, cmd) for k in range(n)]
+            info = infos[-1] if n == 1 else StepInfo(
+                tuple(sum(i.specific_force_frd_m_s2[j] for i in infos) / n for j in range(3)),
+                tuple(sum(i.true_force_ned_n[j] for i in infos) / n for j in range(3)),
+                tuple(sum(i.true_torque_frd_nm[j] for i in infos) / n for j in range(3)),
+                infos[-1].on_ground,
+                tuple(sum(i.motor_thrust_mean_n[j] for i in infos) / n for j in range(4)))
         self.last_info = info
         return info
 
@@ -286,8 +293,16 @@ class Quadrotor:
             vel[0] = vel[1] = vel[2] = 0.0
             om[0] = om[1] = om[2] = 0.0
             q[0] = math.cos(0.5 * yaw); q[1] = 0.0; q[2] = 0.0; q[3] = math.sin(0.5 * yaw)
-            # At rest a = 0: the accelerometer reads R^T (0 - g e_z) (attitude at the step start).
-            sf = (-g * r20, -g * r21, -g * r22)
+            # The contact stops the vehicle within the step: the mean acceleration is -v / dt (0 at
+            # rest), and the accelerometer reads R^T (a - g e_z) (attitude at the step start), the
+            # touchdown's deceleration included: an IMU's delta velocity carries the impact, and an
+            # estimator that integrates it ends the step at rest as the vehicle does.
+            if vx != 0.0 or vy != 0.0 or vz != 0.0:
+                bx, by, bz = -vx / dt, -vy / dt, -vz / dt - g
+                sf = (r00 * bx + r10 * by + r20 * bz, r01 * bx + r11 * by + r21 * bz,
+                      r02 * bx + r12 * by + r22 * bz)
+            else:
+                sf = (-g * r20, -g * r21, -g * r22)
         else:
             on_ground = False
             pos[0] = px + vx * dt + acx * hdt2

@@ -105,6 +105,40 @@ def test_touchdown_stops_horizontal_motion_and_levels():
     assert q.q_wxyz == pytest.approx([math.cos(0.15), 0.0, 0.0, math.sin(0.15)], abs=1e-12)
 
 
+def test_touchdown_impact_is_in_the_accelerometer():
+    """An IMU integrating the specific force through a touchdown must end at rest, as the vehicle
+    does: the sum of (f + g_body) dt over the fall and the impact is the velocity change, zero."""
+    p = load_params(overrides={"body_area_frd_m2": [0.0, 0.0, 0.0]})
+    q = Quadrotor(p, still(), pos_ned_m=(0.0, 0.0, -0.15), yaw_rad=0.4)
+    q.vel_ned_m_s = [0.3, 0.0, 0.5]
+    dv = [0.0, 0.0, 0.0]
+    t = 0.0
+    for _ in range(150):                          # 0.3 s: the fall (about 0.13 s) and the rest
+        info = q.step(t, DT, [0.0] * 4)
+        t += DT
+        f = info.specific_force_frd_m_s2          # body FRD; the vehicle is level and keeps yaw 0.4
+        c, s_ = math.cos(0.4), math.sin(0.4)
+        f_ned = (c * f[0] - s_ * f[1], s_ * f[0] + c * f[1], f[2])
+        for i in range(3):
+            dv[i] += (f_ned[i] + (9.81 if i == 2 else 0.0)) * DT
+    assert info.on_ground and q.vel_ned_m_s == [0.0, 0.0, 0.0]
+    assert dv == pytest.approx([-0.3, 0.0, -0.5], abs=1e-9)
+    # at rest afterwards the reading is -g again
+    assert info.specific_force_frd_m_s2 == pytest.approx((0.0, 0.0, -9.81), abs=1e-12)
+
+
+def test_a_long_step_reports_the_mean_of_its_substeps():
+    """A 4 ms step (a firmware's 250 Hz) is two substeps; a touchdown in the first one must
+    still be in the step's specific force (its mean), or an estimator never sees the impact."""
+    p = load_params()
+    q = Quadrotor(p, still(), pos_ned_m=(0.0, 0.0, -0.0005))
+    q.vel_ned_m_s = [0.0, 0.0, 0.5]                  # lands within the first 2 ms substep
+    info = q.step(0.0, 0.004, [0.0] * 4)
+    assert info.on_ground
+    # mean over the 4 ms: the 0.5 m/s stopped, plus gravity's reading
+    assert info.specific_force_frd_m_s2[2] == pytest.approx(-9.81 - 0.5 / 0.004, rel=1e-9)
+
+
 def test_uniform_wind_gives_the_documented_steady_drag():
     """Vehicle at rest, hovering thrust, wind W along north: rotor drag + body drag."""
     p = load_params()

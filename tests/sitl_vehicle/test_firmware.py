@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -18,7 +19,7 @@ from sitl_vehicle.firmware.ardupilot import (ArduPilotBridge, motor_outputs, pac
                                              parse_servo_packet)
 from sitl_vehicle.firmware.physics import (EarthField, FirmwarePhysics, MotorMap, isa_pressure_pa,
                                            isa_temperature_c)
-from sitl_vehicle.firmware.px4 import GPS_PERIOD_US, SENSOR_PERIOD_US, Px4Bridge
+from sitl_vehicle.firmware.px4 import FIELDS_BARO, GPS_PERIOD_US, GPS_UNIX_EPOCH_US, SENSOR_PERIOD_US, Px4Bridge
 from sitl_vehicle.firmware.truth import TruthLink
 from sitl_vehicle.params import airframe_names, load_params, resolve_params_path
 from sitl_vehicle.physics.wind import load_world
@@ -84,7 +85,16 @@ def test_sensors_closed_forms(iris):
     assert f.ned_gauss == pytest.approx((0.25, 0.0, 0.5 * math.sqrt(3) / 2))
     phys = FirmwarePhysics(iris, load_world("still"), spawn_yaw_rad=math.radians(90.0), earth_field=f)
     # heading east: the field's north component lies along body -y
-    assert phys.mag_frd_gauss == pytest.approx((0.0, -0.25, 0.5 * math.sqrt(3) / 2), abs=1e-9)
+    assert phys.mag_frd_gauss() == pytest.approx((0.0, -0.25, 0.5 * math.sqrt(3) / 2), abs=1e-9)
+    # the noisy samples scatter by density / sqrt(period) about it, and never repeat exactly
+    samples = [phys.mag_frd_gauss(0.02) for _ in range(2000)]
+    sd = statistics.pstdev(s[0] for s in samples)
+    assert sd == pytest.approx(iris.mag_noise_density_gauss_rthz / math.sqrt(0.02), rel=0.1)
+    assert len(set(samples)) == len(samples)
+    p = [phys.baro(488.0)[0] for _ in range(2000)]
+    assert statistics.pstdev(p) * 100.0 == pytest.approx(iris.baro_noise_pa, rel=0.1)
+    assert statistics.fmean(phys.baro(488.0)[1] for _ in range(2000)) == pytest.approx(488.0, abs=0.01)
+    assert phys.baro(488.0, noisy=False)[1] == pytest.approx(488.0, abs=1e-6)
 
 
 # ---- PX4 ---------------------------------------------------------------------------------------
@@ -99,6 +109,7 @@ class FakePx4:
         self.armed = armed
         self.sensors: list = []
         self.gps: list = []
+        self.odometry: list = []
 
     def exchange(self, n: int) -> None:
         while len(self.sensors) < n:
@@ -111,6 +122,8 @@ class FakePx4:
                         msg.time_usec, ctl, mode, 0).pack(self.mav))
                 elif msg.get_type() == "HIL_GPS":
                     self.gps.append(msg)
+                elif msg.get_type() == "ODOMETRY":
+                    self.odometry.append(msg)
 
     def close(self) -> None:
         self.sock.close()
@@ -141,13 +154,24 @@ def test_px4_bridge_lockstep_with_a_fake_px4(iris):
     times = [m.time_usec for m in fake.sensors]
     assert times[:3] == [0, SENSOR_PERIOD_US, 2 * SENSOR_PERIOD_US]
     assert all(b - a == SENSOR_PERIOD_US for a, b in zip(times, times[1:]))
-    assert [m.time_usec for m in fake.gps][:3] == [0, GPS_PERIOD_US, 2 * GPS_PERIOD_US]
+    # GNSS at 10 Hz, stamped in UTC (simulated time from a fixed epoch)
+    assert [m.time_usec - GPS_UNIX_EPOCH_US for m in fake.gps][:3] == [0, GPS_PERIOD_US, 2 * GPS_PERIOD_US]
+    # the motion-capture pose at 50 Hz as PX4's external vision, within a few mm of the truth
+    assert len(fake.odometry) == pytest.approx(len(fake.sensors) / 5, abs=1)
+    od = fake.odometry[-1]
+    assert od.estimator_type == mavlink.MAV_ESTIMATOR_TYPE_VISION and od.frame_id == mavlink.MAV_FRAME_LOCAL_NED
+    assert od.pose_covariance[0] == pytest.approx(iris.mocap_pos_noise_m ** 2)
     # it climbed: the outputs reached the motors
     assert phys.dynamics.pos_ned_m[2] < -0.5
     last = fake.sensors[-1]
-    assert last.zacc == pytest.approx(-iris.gravity_m_s2 * 1.1 ** 2 * 0.95, rel=0.1)
-    # barometer and GNSS agree with the true altitude
-    assert last.pressure_alt == pytest.approx(HOME.alt_m - phys.dynamics.pos_ned_m[2], abs=0.2)
+    # the accelerometer the bridge sent is the physics' specific force (plus the IMU noise, about
+    # 0.06 m/s^2 at 250 Hz), stronger than g while the vehicle climbs
+    assert last.zacc == pytest.approx(phys.last_info.specific_force_frd_m_s2[2], abs=0.3)
+    assert last.zacc < -iris.gravity_m_s2
+    # barometer (at 50 Hz, every fifth sample) and GNSS agree with the true altitude
+    baro = [m for m in fake.sensors if m.fields_updated & FIELDS_BARO == FIELDS_BARO]
+    assert len(baro) == pytest.approx(len(fake.sensors) / 5, abs=1)
+    assert baro[-1].pressure_alt == pytest.approx(HOME.alt_m - phys.dynamics.pos_ned_m[2], abs=0.3)
     g = fake.gps[-1]
     assert g.fix_type == 3 and g.lat == pytest.approx(HOME.lat_deg * 1e7, abs=2)
     assert g.alt / 1000.0 > HOME.alt_m + 0.4
