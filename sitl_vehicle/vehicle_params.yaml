@@ -129,3 +129,15 @@ mag_noise_density_gauss_rthz:
   value: 4.0e-4
   unit: "gauss/sqrt(Hz) per axis"
   source: "PX4-SITL_gazebo-classic gazebo_magnetometer_plugin kDefaultNoiseDensity"
+rotor_layout_xy_frd_m:
+  value: []
+  unit: "m (x, y body FRD per rotor, PX4 order); [] = the symmetric quad X of arm_length_m"
+  source: "paper Table I gives the arm length only: the symmetric layout (airframes/iris.yaml sets an explicit one)"
+motor_cmd_speed_scale_rad_s:
+  value: 0.0
+  unit: "rad/s per unit of a firmware's normalized motor output; 0 = the speed of maximum thrust"
+  source: "a motor output of 1 is full thrust, 0 no rotation (docs/physics.md \"Firmware actuator outputs\")"
+motor_armed_idle_speed_rad_s:
+  value: 0.0
+  unit: "rad/s added while armed"
+  source: "no idle speed of its own: a firmware's idle output (PX4, ArduPilot MOT_SPIN_ARM) sets it"

@@ -156,11 +156,16 @@ def default_jobs() -> int:
     return os.cpu_count() or 1
 
 
-def _make_pool(cmd: str, args: argparse.Namespace, console):
-    """The flights' pool for ``--jobs``/``--ray``: (pool, None), or (None, exit code) after saying why."""
+def _make_pool(cmd: str, args: argparse.Namespace, console, one_at_a_time: bool = False):
+    """The flights' pool for ``--jobs``/``--ray``: (pool, None), or (None, exit code) after saying why.
+    ``one_at_a_time``: the flights cannot share the machine (a firmware's fixed ports), so the
+    default is one job and more is refused."""
+    if one_at_a_time and (args.ray is not None or (args.jobs or 1) > 1):
+        return None, _error(cmd, "a mission whose sitl block names a firmware flies one flight at a time (the "
+                                 "firmware's ports are fixed): drop --jobs/--ray", EXIT_BAD_INPUT)
     if args.ray is None:
         from groundstation.app.experiment_pool import make_pool
-        return make_pool(args.jobs or default_jobs(), console), None
+        return make_pool(args.jobs or (1 if one_at_a_time else default_jobs()), console), None
     from groundstation.app.experiment_ray import RayUnavailable, make_ray_pool
     try:
         return make_ray_pool(args.ray, args.jobs), None
@@ -341,7 +346,7 @@ def _experiment(args: argparse.Namespace) -> int:
         return _error(cmd, "--overwrite: only with --out (a default experiment directory is always new)",
                       EXIT_BAD_INPUT)
     console = make_console()
-    pool, code = _make_pool(cmd, args, console)
+    pool, code = _make_pool(cmd, args, console, one_at_a_time=mission.sitl.firmware is not None)
     if pool is None:
         return code
     options = experiment.ExperimentOptions(

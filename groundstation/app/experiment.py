@@ -171,8 +171,11 @@ def run_experiment(mission: Mission, options: ExperimentOptions = ExperimentOpti
         write_slow_mission_file(mission, out_dir / "slow" / f"{slow_mission(mission).name}.yaml")
     plans = plan_flights(mission, options, out_dir)
     if not options.lockstep:
-        say("warning: without --lockstep a flight and its still-air twin may not tick in step; the wind-induced "
-            "figures then stop the experiment with an error")
+        say("note: without --lockstep a flight and its still-air twin do not tick in step; the wind-induced "
+            "figures pair them on the time since each leg began, interpolated (experiment.json twins_aligned)")
+    if mission.sitl.firmware is not None and options.jobs > 1:
+        raise ExperimentError(f"jobs {options.jobs}: a {mission.sitl.firmware} firmware flight uses the firmware's "
+                              "fixed ports; fly them one at a time (jobs 1)")
     n_variants, n_repeats = len(options.variants), options.repeats
     pool = options.pool if options.pool is not None else make_pool(options.jobs, console)
     in_parallel = f", {pool.jobs} at a time" if pool.jobs > 1 else ""

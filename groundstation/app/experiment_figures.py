@@ -45,14 +45,43 @@ def reduction_pct(variant_mean: float | None, baseline_mean: float | None) -> fl
 
 
 # -- the wind-induced error --------------------------------------------------------------------
+ALIGN_TICKS = "ticks"
+ALIGN_TIME = "vehicle time, interpolated"
+"""How a flight is paired with its still-air twin (experiment.json ``twins_aligned``): tick by
+tick (lockstep: the same ticks at the same times, checked), or where the ticks cannot line up
+(real time, a firmware) on the time since the leg began, the twin's error interpolated linearly
+at the flight's ticks over the span both flew."""
+
+
+def wind_rmse_time_aligned_m(wind: runlog.FlightTable, still: runlog.FlightTable, leg: str,
+                             names: tuple[str, str] = ("flight", "still-air twin")) -> float:
+    """RMSE over ``leg`` of ``|e(t) - e_still(t)|`` (m), e = p - p_ref (3-D), t the time since each
+    flight's leg began; the twin's error is interpolated at the flight's ticks, over the span both
+    legs cover. Raises ExperimentError for a leg that either did not fly."""
+    iw, i0 = runlog.leg_rows(wind, leg), runlog.leg_rows(still, leg)
+    if len(iw) < 2 or len(i0) < 2:
+        raise ExperimentError(f"{leg} leg: {names[0] if len(iw) < 2 else names[1]} did not fly it")
+    tw = wind.columns["t_s"][iw] - wind.columns["t_s"][iw[0]]
+    t0 = still.columns["t_s"][i0] - still.columns["t_s"][i0[0]]
+    ew = wind.vec("pos", "m")[iw] - wind.vec("ref", "m")[iw]
+    e0 = still.vec("pos", "m")[i0] - still.vec("ref", "m")[i0]
+    keep = tw <= t0[-1]
+    e0_at = np.column_stack([np.interp(tw[keep], t0, e0[:, k]) for k in range(3)])
+    d = np.linalg.norm(ew[keep] - e0_at, axis=1)
+    return float(np.sqrt(np.mean(d * d)))
+
+
 def wind_rmse_m(wind: runlog.FlightTable, still: runlog.FlightTable, leg: str,
-                names: tuple[str, str] = ("flight", "still-air twin")) -> float:
+                names: tuple[str, str] = ("flight", "still-air twin"), align: str = ALIGN_TICKS) -> float:
     """RMSE over ``leg`` of ``|e_k - e_k^still|`` (m), e = p - p_ref (3-D).
 
     The two flights must have the same ticks on the leg: the same number, at the same times
     (within :data:`TIME_MATCH_S`). Raises :class:`TickMismatchError` naming both (``names``)
-    otherwise, and :class:`ExperimentError` for a leg that neither flew.
+    otherwise, and :class:`ExperimentError` for a leg that neither flew. ``align=ALIGN_TIME``
+    pairs them on time instead (:func:`wind_rmse_time_aligned_m`).
     """
+    if align == ALIGN_TIME:
+        return wind_rmse_time_aligned_m(wind, still, leg, names)
     iw, i0 = runlog.leg_rows(wind, leg), runlog.leg_rows(still, leg)
     if len(iw) != len(i0):
         raise TickMismatchError(f"{leg} leg: {names[0]} has {len(iw)} ticks, {names[1]} has {len(i0)}: the ticks "
@@ -70,7 +99,7 @@ def wind_rmse_m(wind: runlog.FlightTable, still: runlog.FlightTable, leg: str,
 
 # -- experiment.json ---------------------------------------------------------------------------
 def _pair_figures(outcomes: Sequence[FlightOutcome], group: str, variants: Sequence[str],
-                  seeds: Sequence[int]) -> tuple[dict, list[dict]]:
+                  seeds: Sequence[int], align: str = ALIGN_TICKS) -> tuple[dict, list[dict]]:
     """Per variant: the four figures over the seeds whose flight and twin both completed."""
     by_key = {(o.plan.variant, o.plan.seed, o.plan.twin): o for o in outcomes if o.plan.group == group}
     variants_out: dict = {}
@@ -86,8 +115,8 @@ def _pair_figures(outcomes: Sequence[FlightOutcome], group: str, variants: Seque
             names = (str(fl.plan.run_dir), str(tw.plan.run_dir))
             row = {"variant": variant, "seed": seed,
                    "return_rmse_m": fl.legs_rmse_m.get("return"), "outbound_rmse_m": fl.legs_rmse_m.get("outbound"),
-                   "return_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "return", names),
-                   "outbound_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "outbound", names),
+                   "return_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "return", names, align),
+                   "outbound_wind_rmse_m": wind_rmse_m(fl.table, tw.table, "outbound", names, align),
                    "still_return_rmse_m": tw.legs_rmse_m.get("return"),
                    "still_outbound_rmse_m": tw.legs_rmse_m.get("outbound")}
             for k in figs:
@@ -109,7 +138,8 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     """experiment.json (DESIGN's fields first, then the extras)."""
     world = options.world or mission.sitl.world
     seeds = [options.first_seed + i for i in range(options.repeats)]
-    variants, per_flight = _pair_figures(outcomes, "main", options.variants, seeds)
+    align = ALIGN_TICKS if options.lockstep else ALIGN_TIME
+    variants, per_flight = _pair_figures(outcomes, "main", options.variants, seeds, align)
 
     def red(variant: str, figure: str) -> float | None:
         return reduction_pct(_mean(variants, variant, figure), _mean(variants, "baseline", figure))
@@ -136,7 +166,7 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     }
     if options.slow_comparison:
         slow = slow_mission(mission)
-        sv, sflights = _pair_figures(outcomes, "slow", SLOW_VARIANTS, seeds)
+        sv, sflights = _pair_figures(outcomes, "slow", SLOW_VARIANTS, seeds, align)
         pd_ret, bl_ret = _mean(sv, "pd", "return_rmse_m"), _mean(sv, "baseline", "return_rmse_m")
         pd_wind, bl_wind = _mean(sv, "pd", "return_wind_rmse_m"), _mean(sv, "baseline", "return_wind_rmse_m")
         data["slow_comparison"] = {
@@ -167,6 +197,7 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     data["route_ned_m"] = [list(p) for p in mission.route.points_ned_m]
     data["still_world"] = STILL_WORLD
     data["lockstep"] = bool(options.lockstep)
+    data["twins_aligned"] = align
     data["mission_file"] = mission.path
     data["command"] = " ".join(shlex.quote(a) for a in (argv if argv is not None else _default_argv(mission, options)))
     data["flights"] = [

@@ -128,6 +128,12 @@ class FirmwareRig:
         self.procs: list[subprocess.Popen] = []
         self.returncode: int | None = None
         self.log_path = self.physics_log  # what SitlProcess users read
+        self.command = self.physics_cmd + ["&&"] + self.firmware_cmd  # for report.json: both commands
+
+    @property
+    def proc(self) -> subprocess.Popen | None:
+        """The physics child (report.json names its pid)."""
+        return self.procs[0] if self.procs else None
 
     def _firmware_command(self) -> tuple[list[str], dict, Path]:
         env = dict(os.environ)

@@ -166,6 +166,8 @@ class FlightRunner:
         self.start_ned_m: tuple[float, float, float] | None = None
         self.yaw_rad = 0.0
         self.hb_mark = 0
+        self.arm_retry_at_ms: int | None = None  # vehicle ms of the next arming attempt (takeoff.tick_arm)
+        self.arm_first_refused_ms: int | None = None
         self.touchdown = landing.Touchdown()
         self.timing = VehicleTiming(TICK_S, DEFAULT_ACC_LEAD_S, mission.controller.acc_lead_s, mission.map.lookahead_s)
         telemetry.on_setpoint_echo = self.timing.uplink.echo

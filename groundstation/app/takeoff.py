@@ -73,11 +73,37 @@ def tick_offboard(r: "FlightRunner", s: TickSample) -> None:
     r.stage = "arm"
 
 
+ARM_RETRY_PERIOD_S = 1.0
+"""Vehicle seconds between arming attempts while the vehicle says "not yet"."""
+ARM_RETRY_RESULTS = (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED)
+"""Refusals that mean "not ready yet" (PX4 refuses arming for a few seconds after its estimator
+has a position, until its health checks pass; an ArduPilot pre-arm check that still fails). The
+arming is tried again every ARM_RETRY_PERIOD_S until the ready timeout (``ready_timeout_s``)
+has passed since the first refusal, saying the vehicle's reason; other refusals end the flight."""
+
+
 def tick_arm(r: "FlightRunner", s: TickSample) -> None:
+    if r.arm_retry_at_ms is not None:
+        if s.time_ms >= r.arm_retry_at_ms:
+            r.arm_retry_at_ms = None
+            r.start_command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        return
     if not r.pending.done:
         return
     if not r.pending.accepted:
-        raise Abort(f"arming refused: {result_name(r.pending.result)}", land=False)
+        result = r.pending.result
+        if r.arm_first_refused_ms is None:
+            r.arm_first_refused_ms = s.time_ms
+        waited_s = (s.time_ms - r.arm_first_refused_ms) / 1000.0
+        last_text = r.telemetry.statustexts[-1][1] if r.telemetry.statustexts else None
+        why = f"{result_name(result)}" + (f" ({last_text!r})" if last_text else "")
+        if result in ARM_RETRY_RESULTS and waited_s < r.ready_timeout_s:
+            if waited_s == 0.0:
+                r.say(f"arming refused: {why}; trying again every {ARM_RETRY_PERIOD_S:g} s for up to "
+                      f"{r.ready_timeout_s:g} s")
+            r.arm_retry_at_ms = s.time_ms + int(ARM_RETRY_PERIOD_S * 1000)
+            return
+        raise Abort(f"arming refused: {why}" + (f" for {waited_s:.0f} s" if waited_s > 0 else ""), land=False)
     r.hb_mark = r.session.vehicle.heartbeats
     r.clock.link_timeout_s = r.mission.safety.link_timeout_s  # armed: the link-loss rule
     if r.spin_up_s[1] > 0.0:
