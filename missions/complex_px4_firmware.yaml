@@ -11,6 +11,7 @@ autopilot: px4
 vehicle:                            # the Iris of sitl_vehicle/airframes/iris.yaml
   mass_kg: 1.535
   max_thrust_n: 28.27
+  rotor_drag_1_s: 0.366             # its rotor drag at hover, 4 k_d w_h / m (docs/physics.md)
 sitl: {firmware: px4, airframe: iris, world: complex_iris, seed: 1}
 takeoff_altitude_m: 4.5
 route:

@@ -10,8 +10,9 @@ The mission's ``sitl.firmware`` names the firmware; its build comes from the env
   no parameter, mission or log of an earlier run leaks in.
 - ArduPilot: ``ARDUPILOT_SITL_BIN``, the ``arducopter`` binary. It runs as ``arducopter --model
   JSON --speedup 1 --defaults FILES -I0`` in a fresh working directory; FILES are the firmware's
-  own ``copter.parm`` and ``gazebo-iris.parm`` (the Iris's tuned gains, from its source tree
-  beside the build) and windback's ``groundstation/app/firmware/ardupilot_windback.parm``.
+  own SITL defaults ``copter.parm`` and ``copter-X.parm`` (its generic quad's gains, an X frame;
+  from the source tree the build sits in) and windback's
+  ``groundstation/app/firmware/ardupilot_windback.parm``.
 
 Both bind every interface: run them only inside a private network namespace (``unshare -n``),
 which is the caller's job. The ground station then connects to the firmware as to any PX4 or
@@ -87,11 +88,11 @@ def firmware_build(firmware: str, environ: dict | None = None) -> Path:
 
 
 def ardupilot_defaults(binary: Path) -> list[Path]:
-    """The parameter files ArduPilot starts from: its own copter.parm and gazebo-iris.parm
-    (found in the source tree the build sits in, ``build/sitl/bin/arducopter``), then ours."""
+    """The parameter files ArduPilot starts from: its own copter.parm and copter-X.parm (found in
+    the source tree the build sits in, ``build/sitl/bin/arducopter``), then ours."""
     tree = binary.resolve().parents[3]
     params_dir = tree / "Tools" / "autotest" / "default_params"
-    files = [params_dir / "copter.parm", params_dir / "gazebo-iris.parm"]
+    files = [params_dir / "copter.parm", params_dir / "copter-X.parm"]
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
         raise SitlError(f"{ARDUPILOT_BIN_ENV}: the ArduPilot source tree's parameter files are missing: "

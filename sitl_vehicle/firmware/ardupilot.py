@@ -6,7 +6,7 @@ reply's ``timestamp``) (docs/wire.md "Firmware bridges"):
 
 - ArduPilot -> physics, little-endian: ``uint16 magic`` (18458 for 16 channels, 29569 for 32),
   ``uint16 frame_rate`` (Hz), ``uint32 frame_count``, ``uint16 pwm[16 or 32]`` (us);
-- physics -> ArduPilot, one line of JSON: ``timestamp`` (s), ``imu.gyro`` (rad/s, body FRD),
+- physics -> ArduPilot, one compact line of JSON between newlines: ``timestamp`` (s), ``imu.gyro`` (rad/s, body FRD),
   ``imu.accel_body`` (specific force, m/s^2, body FRD: [0, 0, -9.81] at rest), ``position``
   (m, NED from home), ``quaternion`` ([w, x, y, z], FRD->NED), ``velocity`` (m/s, NED).
 
@@ -128,7 +128,9 @@ class ArduPilotBridge:
             "quaternion": [float(v) for v in d.q_wxyz],
             "velocity": [float(v) for v in d.vel_ned_m_s],
         }
-        return (json.dumps(state, separators=(",", ":")) + "\n").encode("ascii")
+        # "\n{...}\n": ArduPilot parses the text between the last two newlines, and its vector
+        # parser wants no spaces ("[%f,%f,%f]"): compact separators (SIM_JSON.cpp)
+        return ("\n" + json.dumps(state, separators=(",", ":")) + "\n").encode("ascii")
 
     def handle(self, data: bytes) -> bytes | None:
         """One servo packet in, the reply out (None: malformed, no reply)."""

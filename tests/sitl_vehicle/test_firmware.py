@@ -227,6 +227,8 @@ def test_ardupilot_bridge_answers_each_packet_once_in_lockstep(iris):
             states.append(json.loads(ap.recv(65536)))
         ap.sendto(pack_servo_packet(400, 399, (pwm,) * 4), ("127.0.0.1", bridge.port))   # a resend
         again = json.loads(ap.recv(65536))
+        raw = bridge.state_json()
+        assert raw.startswith(b"\n{") and raw.endswith(b"}\n") and b" " not in raw   # SIM_JSON's parser
         ap.sendto(b"garbage", ("127.0.0.1", bridge.port))
         ap.sendto(pack_servo_packet(400, 400, (pwm,) * 4), ("127.0.0.1", bridge.port))
         after = json.loads(ap.recv(65536))
