@@ -110,7 +110,10 @@ def read_param_file(path: Path) -> list[tuple[str, str]]:
         parts = line.replace(",", " ").split()
         if len(parts) != 2:
             raise SitlError(f"{path}:{n}: expected NAME VALUE, got {line!r}")
-        float(parts[1])
+        try:
+            float(parts[1])
+        except ValueError:
+            raise SitlError(f"{path}:{n}: {parts[0]}: the value must be a number, got {parts[1]!r}") from None
         out.append((parts[0], parts[1]))
     return out
 

@@ -17,8 +17,9 @@ wind:
     exit_center_ned_m: [0.0, 1.12, 0.0]     # 0.25 m x L east of the jet axis, on the floor
     direction_ned: [0.0, 0.0, -1.0]         # blowing up
     exit_diameter_m: 0.54                   # 0.12 m x L
-    # complex.yaml's fan blows 4.05 m/s upward at the route, 0.75 m/s^2 of vertical disturbance
-    # on the paper's vehicle (axial inflow plus body drag); the Iris gets the same from 2.31 m/s,
-    # so the exit speed scales by 2.31 / 4.05 = 0.570 (the geometry in diameters is the same)
-    exit_speed_m_s: 2.28
+    # complex.yaml's fan blows 2.85 m/s upward at the route (its mean, docs/physics.md), 0.45 m/s^2
+    # of vertical disturbance on the paper's vehicle (axial inflow plus body drag); the Iris gets
+    # the same from 1.47 m/s, so the exit speed scales by 1.47 / 2.85 = 0.515 (the geometry in
+    # diameters is the same)
+    exit_speed_m_s: 2.06
     turbulence_intensity: 0.12

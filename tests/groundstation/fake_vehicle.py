@@ -38,7 +38,8 @@ class FakeVehicle:
                  band_force_ned_n=(0.0, 0.0, 0.0), band_center_e_m=0.0, band_half_width_m=0.1, send_true_fd=True,
                  refuse_offboard=False, autopilot: str = "px4", position_after_setpoints: int = 0,
                  report_prearm: bool = False, signing_key: bytes | None = None, velocity_error=None,
-                 height_error=None, land_detect_s: float = 0.0, land_detector: bool = True):
+                 height_error=None, land_detect_s: float = 0.0, land_detector: bool = True,
+                 refuse_arm_until_ms: int = 0, arm_refusal: int = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED):
         self.mass_kg = mass_kg
         # velocity_error(t_s) -> NED m/s added to the reported velocity (an estimator's wander)
         self.velocity_error = velocity_error
@@ -82,6 +83,11 @@ class FakeVehicle:
         # commands, setpoints and parameter requests are ignored (counted here)
         self.signing_key = signing_key
         self.unsigned_ignored = 0
+        # like PX4 in its first seconds with a position: arming refused (``arm_refusal``, with a
+        # STATUSTEXT) until this vehicle time
+        self.refuse_arm_until_ms = refuse_arm_until_ms
+        self.arm_refusal = arm_refusal
+        self.arm_attempts = 0
         self.commands: list[tuple[int, tuple]] = []
         self.conn: Connection | None = None
         self._heartbeat_due = True
@@ -145,7 +151,13 @@ class FakeVehicle:
                 self.ack(c, mavlink2.MAV_RESULT_UNSUPPORTED)
             self._heartbeat_due = True
         elif c == mavlink2.MAV_CMD_COMPONENT_ARM_DISARM:
-            if m.param1 == 1.0:
+            if m.param1 == 1.0 and self.t_ms < self.refuse_arm_until_ms:
+                self.arm_attempts += 1
+                self.conn.send(self.conn.mav.statustext_encode(
+                    mavlink2.MAV_SEVERITY_CRITICAL, b"Arming denied: Resolve system health failures first"))
+                self.ack(c, self.arm_refusal)
+            elif m.param1 == 1.0:
+                self.arm_attempts += 1
                 self.armed = True
                 self.ack(c, mavlink2.MAV_RESULT_ACCEPTED)
             elif self.landed or m.param2 == 21196.0:

@@ -85,6 +85,27 @@ def test_wind_rmse_of_a_leg_neither_flew(tmp_path):
         wind_rmse_m(table(tmp_path, "a", legs), table(tmp_path, "b", legs), "return")
 
 
+def test_time_aligned_twins_pair_the_legs_on_their_own_clocks(tmp_path):
+    """Real-time twins tick at other times and may fly a leg a tick longer: paired on the time
+    since each leg began, the twin's error interpolated. A twin whose error is the flight's,
+    ticking 10 ms later and one tick longer, differs by nothing (a linear error interpolates
+    exactly); a constant 1 cm offset on top gives exactly 1 cm."""
+    from groundstation.app.experiment_figures import ALIGN_TIME
+    ramp = [(0.001 * k, 0.0, 0.0) for k in range(20)]
+    flight = table(tmp_path, "w", [("takeoff", [(0, 0, 0)] * 5), ("return", ramp)])
+    # the twin: its takeoff 10 ms longer (so its leg starts later), the same ramp, one more tick
+    twin_ramp = [(0.001 * k, 0.0, 0.0) for k in range(21)]
+    twin = table(tmp_path, "s", [("takeoff", [(0, 0, 0)] * 5), ("return", twin_ramp)], t0=0.01)
+    assert wind_rmse_m(flight, twin, "return", align=ALIGN_TIME) == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(TickMismatchError):
+        wind_rmse_m(flight, twin, "return")                 # tick by tick they do not line up
+    offset = table(tmp_path, "o", [("takeoff", [(0, 0, 0)] * 5),
+                                   ("return", [(x, 0.01, 0.0) for x, _, _ in twin_ramp])], t0=0.01)
+    assert wind_rmse_m(flight, offset, "return", align=ALIGN_TIME) == pytest.approx(0.01, rel=1e-9)
+    with pytest.raises(ExperimentError, match="did not fly"):
+        wind_rmse_m(flight, twin, "outbound", align=ALIGN_TIME)
+
+
 # -- orchestration with a stand-in flight ---------------------------------------------------------
 @pytest.fixture(scope="module")
 def fake_run(tmp_path_factory):
@@ -172,6 +193,7 @@ def test_extras_and_commands(fake_run):
     assert data["map"]["vertical_lookahead_s"] == jet.map.vertical_lookahead_s
     assert data["estimator"]["bias_cutoff_hz"] == jet.estimator.bias_cutoff_hz
     assert data["aborted_flights"] == []
+    assert data["twins_aligned"] == "ticks"           # lockstep: tick by tick
     f = next(f for f in data["flights"] if f["world"] == "jet" and f["variant"] == "map" and f["seed"] == 2)
     assert f["run_dir"] == "jet/map/seed2"
     assert f["command"].startswith("gcs fly ") and "--world jet --seed 2 --return-mode map" in f["command"]

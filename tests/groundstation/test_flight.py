@@ -195,6 +195,30 @@ def test_refused_offboard_aborts_before_takeoff(tmp_path):
     assert json.loads((result.run_dir / "report.json").read_text())["legs"] == {}
 
 
+def test_arming_is_tried_again_while_the_vehicle_says_not_yet(tmp_path):
+    """PX4 refuses arming (TEMPORARILY_REJECTED) for a few seconds after its estimator has a
+    position: the flight tries again every ARM_RETRY_PERIOD_S and flies once it is accepted."""
+    from groundstation.app.takeoff import ARM_RETRY_PERIOD_S
+    slow = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), refuse_arm_until_ms=3500)
+    result, vehicle = run(tmp_path, mission(), slow)
+    assert not result.aborted, result.abort_reason
+    # refused at about 0.x s, 1.x, 2.x, 3.x: accepted at the first try after 3.5 s
+    assert vehicle.arm_attempts == pytest.approx(1 + 3.5 / ARM_RETRY_PERIOD_S, abs=1)
+
+
+def test_arming_refused_for_good_aborts(tmp_path):
+    """Past the ready timeout, or refused outright (MAV_RESULT_FAILED: not a "not yet"), the flight
+    ends before take-off with the vehicle's reason."""
+    never = FakeVehicle(refuse_arm_until_ms=10 ** 9)
+    result, vehicle = run(tmp_path, mission(), never, ready_timeout_s=3.0)
+    assert result.aborted and "arming refused" in result.abort_reason
+    assert "Resolve system health failures" in result.abort_reason and not vehicle.armed
+    assert vehicle.arm_attempts == pytest.approx(4, abs=1)
+    failed = FakeVehicle(refuse_arm_until_ms=10 ** 9, arm_refusal=mavlink2.MAV_RESULT_FAILED)
+    result, vehicle = run(tmp_path, mission(), failed, name="failed")
+    assert result.aborted and "MAV_RESULT_FAILED" in result.abort_reason and vehicle.arm_attempts == 1
+
+
 def test_oracle_needs_the_simulators_truth(tmp_path):
     real = FakeVehicle(send_true_fd=False)
     result, vehicle = run(tmp_path, mission(**{"return.mode": "oracle"}), real)

@@ -54,6 +54,24 @@ def test_locks_onto_the_vehicle_and_ignores_other_systems():
     assert [m.roll for m in seen] == [pytest.approx(0.1)]
 
 
+def test_a_receive_only_source_is_handled_as_the_vehicles():
+    """The truth link of windback's physics under a firmware: its DEBUG_VECTs reach the handlers
+    with the vehicle's own messages; nothing is ever written to it."""
+    session, vehicle, clock = session_pair()
+    truth_gcs, truth_phys = pair()
+    session.add_source(truth_gcs)
+    seen = []
+    session.on("DEBUG_VECT", seen.append)
+    vehicle_heartbeat(vehicle)
+    truth_phys.mav.srcSystem, truth_phys.mav.srcComponent = 1, 191
+    truth_phys.send(truth_phys.mav.debug_vect_encode(b"TRUE_FD", 20000, 0.5, 0.0, -0.1))
+    session.poll()
+    assert [(m.name, m.x) for m in seen] == [("TRUE_FD", pytest.approx(0.5))]
+    session.poll()
+    session.poll()
+    assert truth_phys.receive() == []              # the session sent nothing on the source
+
+
 def test_no_heartbeat_raises_nolink_naming_the_url():
     session, vehicle, clock = session_pair(step=0.05)
     with pytest.raises(NoLinkError, match=r"no heartbeat from a vehicle on udpin:1.2.3.4:5 within 2 s"):
