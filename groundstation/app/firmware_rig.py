@@ -118,6 +118,23 @@ def read_param_file(path: Path) -> list[tuple[str, str]]:
     return out
 
 
+WATCH_POLL_S = 0.5
+"""Seconds between the firmware watch's checks that the ground station still runs."""
+FIRMWARE_WATCH = (
+    'parent=$1; shift; "$@" & child=$!; '
+    'trap \'kill -TERM "$child" 2>/dev/null; wait "$child"; exit 0\' TERM INT; '
+    'while kill -0 "$parent" 2>/dev/null && kill -0 "$child" 2>/dev/null; do sleep {poll}; done; '
+    'kill -TERM "$child" 2>/dev/null; wait "$child"')
+"""The firmware runs under this watch (bash): it stops the firmware, by its own pid, once the
+ground station has exited however it exited (a SIGKILL included), as ``sitl --parent-pid`` does
+for the physics; a firmware itself knows nothing of its parent."""
+
+
+def watched(command: list[str], parent_pid: int) -> list[str]:
+    """``command`` run under FIRMWARE_WATCH for ``parent_pid``."""
+    return ["bash", "-c", FIRMWARE_WATCH.format(poll=WATCH_POLL_S), "firmware-watch", str(parent_pid), *command]
+
+
 class FirmwareRig:
     """The physics child and the firmware child of one flight (``start``, ``check``, ``stop``)."""
 
@@ -168,8 +185,8 @@ class FirmwareRig:
 
     def start(self) -> "FirmwareRig":
         self.procs.append(self._spawn(self.physics_cmd, self.physics_log))
-        self.procs.append(self._spawn(self.firmware_cmd, self.firmware_log, env=self.firmware_env,
-                                      cwd=self.firmware_cwd))
+        self.procs.append(self._spawn(watched(self.firmware_cmd, os.getpid()), self.firmware_log,
+                                      env=self.firmware_env, cwd=self.firmware_cwd))
         return self
 
     def alive(self) -> bool:

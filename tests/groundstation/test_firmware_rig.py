@@ -3,6 +3,7 @@ a build is missing (the real firmwares fly in tests/autopilot, behind the ``auto
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -124,3 +125,28 @@ def test_lockstep_is_refused_with_a_firmware(tmp_path):
     m = load_mission(REPO / "missions" / "jet_px4_firmware.yaml")
     with pytest.raises(SitlError, match="--lockstep flies windback's own autopilot"):
         fly(m, FlyOptions(sitl=True, lockstep=True, out_dir=tmp_path / "run", quiet=True, dashboard=False))
+
+
+def test_the_firmware_watch_stops_the_firmware_when_the_ground_station_dies(tmp_path):
+    """A firmware knows nothing of its parent: the watch stops it once the ground station's
+    process is gone, even after a SIGKILL that left no time to stop anything."""
+    import signal
+    import subprocess
+    import time
+    from groundstation.app.firmware_rig import WATCH_POLL_S, watched
+
+    gcs = subprocess.Popen(["sleep", "60"])                 # stands in for the ground station
+    pid_file = tmp_path / "fw.pid"
+    fw = subprocess.Popen(watched(["bash", "-c", f"echo $$ > {pid_file}; exec sleep 60"], gcs.pid))
+    deadline = time.monotonic() + 5.0
+    while not pid_file.exists() or not pid_file.read_text().strip():
+        assert time.monotonic() < deadline
+        time.sleep(0.02)
+    firmware_pid = int(pid_file.read_text())
+    gcs.send_signal(signal.SIGKILL)
+    gcs.wait()
+    fw.wait(timeout=10 * WATCH_POLL_S)                      # the watch ended ...
+    with pytest.raises(ProcessLookupError):                 # ... and took the firmware with it
+        for _ in range(50):
+            os.kill(firmware_pid, 0)
+            time.sleep(0.05)
