@@ -103,8 +103,12 @@ class Px4Bridge:
         self._mav.robust_parsing = True
         self._controls: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self._stop = False
-        self._server: socket.socket | None = None
         self._conn: socket.socket | None = None
+        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        srv.bind(listen)                 # raises OSError (the port is taken): the caller says so
+        srv.listen(1)
+        self._server: socket.socket | None = srv
 
     def stop(self) -> None:
         self._stop = True
@@ -165,11 +169,8 @@ class Px4Bridge:
     # ---- connection ---------------------------------------------------------------------------
     def accept(self, timeout_s: float | None = None) -> None:
         """Listen and wait for PX4 to connect (until ``stop()`` or ``timeout_s``)."""
-        srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        srv.bind(self.listen)
-        srv.listen(1)
-        self._server = srv
+        srv = self._server
+        assert srv is not None
         self.log(f"sitl firmware px4: waiting for PX4 on tcp {self.listen[0]}:{srv.getsockname()[1]}")
         deadline = None if timeout_s is None else time.monotonic() + timeout_s
         while not self._stop:

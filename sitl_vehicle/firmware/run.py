@@ -104,7 +104,7 @@ def run_firmware(args: argparse.Namespace) -> int:
             os.kill(os.getpid(), signal.SIGTERM)
         watch_parent(args.parent_pid, _parent_exited)
 
-    print(f"sitl ready: firmware {args.firmware} on {listen[0]}:{listen[1]}; world {world.name}; "
+    print(f"sitl ready: firmware {args.firmware} on {listen[0]}:{bridge.port}; world {world.name}; "
           f"airframe {args.params or 'windback'} ({params.mass_kg:g} kg, {params.max_thrust_total_n:g} N); "
           f"truth {truth_text}; seed {args.seed}", flush=True)
     code = 0

@@ -140,8 +140,6 @@ def test_px4_bridge_lockstep_with_a_fake_px4(iris):
     bridge = Px4Bridge(phys, LocalProjection(HOME), listen=("127.0.0.1", 0), speed=0.0, log=lambda s: None)
     srv = threading.Thread(target=bridge.accept, daemon=True)
     srv.start()
-    while bridge._server is None:
-        time.sleep(0.01)
     fake = FakePx4(bridge.port, output=hover_output(iris) * 1.1)   # 21 % more thrust than weight
     srv.join(5.0)
     th = _start(bridge)
@@ -182,8 +180,6 @@ def test_px4_bridge_disarmed_outputs_leave_the_motors_off(iris):
     bridge = Px4Bridge(phys, LocalProjection(HOME), listen=("127.0.0.1", 0), speed=0.0, log=lambda s: None)
     srv = threading.Thread(target=bridge.accept, daemon=True)
     srv.start()
-    while bridge._server is None:
-        time.sleep(0.01)
     fake = FakePx4(bridge.port, output=0.9, armed=False)
     srv.join(5.0)
     th = _start(bridge)
@@ -271,3 +267,42 @@ def test_firmware_options_bad_input_exit_2(argv, needle):
     r = _sitl(*argv)
     assert r.returncode == 2, r.stderr
     assert needle in r.stderr
+
+
+def _start_sitl(*args: str) -> tuple[subprocess.Popen, int]:
+    """``sitl --firmware ...`` as a child; returns it and the port its ready line names."""
+    proc = subprocess.Popen([sys.executable, "-m", "sitl_vehicle.wire.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    for line in proc.stdout:
+        if line.startswith("sitl ready:"):
+            return proc, int(line.split(" on ", 1)[1].split(";", 1)[0].rsplit(":", 1)[1])
+    raise AssertionError(f"no ready line; exit {proc.wait()}")
+
+
+def test_sitl_firmware_ardupilot_answers_and_stops_on_sigterm():
+    import signal
+    proc, port = _start_sitl("--firmware", "ardupilot", "--firmware-url", "udp:127.0.0.1:0", "--truth-url", "none",
+                             "--params", "iris")
+    try:
+        ap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        ap.settimeout(5.0)
+        for k in range(3):
+            ap.sendto(pack_servo_packet(400, k, (1000,) * 4), ("127.0.0.1", port))
+            state = json.loads(ap.recv(65536))
+        assert state["timestamp"] == pytest.approx(3 / 400) and state["position"] == [0.0, 0.0, 0.0]
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=10)[0]
+    assert proc.returncode == 0, out
+    assert "sitl stopped: firmware ardupilot" in out and "3 steps" in out
+
+
+def test_sitl_firmware_px4_exits_3_when_px4_goes_away():
+    proc, port = _start_sitl("--firmware", "px4", "--firmware-url", "tcp:127.0.0.1:0", "--truth-url", "none",
+                             "--params", "iris", "--speed", "0")
+    fake = FakePx4(port, output=0.0, armed=False)
+    fake.exchange(25)
+    fake.close()
+    out = proc.communicate(timeout=20)[0]
+    assert proc.returncode == 3, out
+    assert "PX4 closed the simulator connection" in out
