@@ -183,6 +183,7 @@ STREAMS = {
     ("atomic.py", "AtomicStream.commit", "replace"): "flight.csv's rename when the flight is over",
     ("sitl_process.py", "SitlProcess.start", "open"): "the SITL child's output, streamed into its log",
     ("sitl_process.py", "SitlProcess.__init__", "mkstemp"): "the name of that log",
+    ("firmware_rig.py", "FirmwareRig._spawn", "open"): "a firmware's or the physics' output, streamed into its log",
     ("atomic.py", "write_atomic", "mkstemp"): "the helper itself",
     ("atomic.py", "write_atomic", "replace"): "the helper itself",
 }
