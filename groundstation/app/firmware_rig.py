@@ -35,6 +35,14 @@ PX4_ROOTFS_ENV = "PX4_SITL_ROOTFS"
 ARDUPILOT_BIN_ENV = "ARDUPILOT_SITL_BIN"
 PX4_SIM_MODEL = "none_iris"
 """PX4's Iris airframe (10016_none_iris) that waits for an external simulator."""
+PX4_SIMULATOR_PORT = 4560
+PX4_API_PORT = 14540
+"""PX4 instance N connects to its simulator on 4560 + N and sends its API link to 14540 + N, as
+system N + 1 (PX4's rcS and px4-rc.mavlinksim)."""
+PX4_MAX_INSTANCES = 10
+PX4_LOCK = "/tmp/px4_lock-{n}"
+PX4_SOCK = "/tmp/px4-sock-{n}"
+"""PX4's instance lock and command socket: fixed paths, shared by every network namespace."""
 PACKAGE_FIRMWARE_DIR = Path(__file__).with_name("firmware")
 ARDUPILOT_PARAMS = PACKAGE_FIRMWARE_DIR / "ardupilot_windback.parm"
 PX4_PARAMS = PACKAGE_FIRMWARE_DIR / "px4_windback.params"
@@ -52,11 +60,15 @@ class FirmwareConfig:
     airframe: str = "iris"
     vibration: bool | None = None
     extra_env: dict = field(default_factory=dict)
+    instance: int = 0                 # PX4's instance number (px4 -i N): its ports and system id shift by N
 
     def physics_args(self) -> list[str]:
         a = ["--firmware", self.firmware, "--world", self.world, "--seed", str(self.seed),
              "--params", self.airframe, "--truth-url", self.truth_url,
              f"--spawn={self.spawn_ned_m[0]:.6g},{self.spawn_ned_m[1]:.6g}"]
+        if self.firmware == "px4" and self.instance:
+            a += ["--firmware-url", f"tcp:127.0.0.1:{PX4_SIMULATOR_PORT + self.instance}",
+                  "--truth-sysid", str(1 + self.instance)]
         if self.vibration is not None:
             a.append("--vibration" if self.vibration else "--no-vibration")
         return a
@@ -85,6 +97,42 @@ def firmware_build(firmware: str, environ: dict | None = None) -> Path:
             raise SitlError(f"{ARDUPILOT_BIN_ENV}={binary}: not an executable file")
         return path
     raise SitlError(f"unknown firmware {firmware!r}")
+
+
+def px4_instance_free(n: int) -> bool:
+    """Whether no running PX4 holds instance ``n``'s lock (an fcntl lock: a stale file holds none)."""
+    import fcntl
+    try:
+        fd = os.open(PX4_LOCK.format(n=n), os.O_RDWR)
+    except OSError:
+        return True
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        return False
+    else:
+        fcntl.lockf(fd, fcntl.LOCK_UN)
+        return True
+    finally:
+        os.close(fd)
+
+
+def free_px4_instance() -> int:
+    """The lowest PX4 instance number no running PX4 holds: another PX4 (another experiment, in
+    another network namespace) may be flying on this machine. Raises SitlError if all are taken."""
+    for n in range(PX4_MAX_INSTANCES):
+        if px4_instance_free(n):
+            return n
+    raise SitlError(f"every PX4 instance 0..{PX4_MAX_INSTANCES - 1} is taken by a running PX4")
+
+
+def px4_connection(url: str, instance: int) -> str:
+    """The mission's connection for PX4 instance ``instance``: PX4's default API port shifted by
+    the instance (any other URL is the user's and left alone)."""
+    head, _, port = url.rpartition(":")
+    if instance and port == str(PX4_API_PORT):
+        return f"{head}:{PX4_API_PORT + instance}"
+    return url
 
 
 def ardupilot_defaults(binary: Path) -> list[Path]:
@@ -167,7 +215,10 @@ class FirmwareRig:
             env.pop("PX4_SIMULATOR", None)
             for name, value in read_param_file(PX4_PARAMS):
                 env[f"PX4_PARAM_{name}"] = value
-            return [str(build_dir / "bin" / "px4"), "-d", "-w", str(work), str(build_dir / "etc")], env, work
+            cmd = [str(build_dir / "bin" / "px4"), "-d", "-w", str(work)]
+            if self.config.instance:
+                cmd += ["-i", str(self.config.instance)]
+            return cmd + [str(build_dir / "etc")], env, work
         work = self.workdir / "ardupilot"
         work.mkdir()
         defaults = ",".join(str(p) for p in ardupilot_defaults(self.build))
@@ -222,8 +273,9 @@ class FirmwareRig:
                     p.wait(timeout=STOP_TIMEOUT_S)
         if self.procs:
             self.returncode = self.procs[0].returncode
-        if self.config.firmware == "px4":
-            for stale in ("/tmp/px4-sock-0", "/tmp/px4_lock-0"):   # PX4 instance 0's server socket and lock
+        if self.config.firmware == "px4" and px4_instance_free(self.config.instance):
+            n = self.config.instance
+            for stale in (PX4_SOCK.format(n=n), PX4_LOCK.format(n=n)):   # what PX4 leaves behind
                 try:
                     os.unlink(stale)
                 except OSError:

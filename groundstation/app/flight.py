@@ -103,7 +103,7 @@ FIRMWARE_CONNECT_TIMEOUT_S = 30.0
 def _open_firmware(mission: Mission, options: FlyOptions, say):
     """``--sitl`` with ``sitl.firmware``: the physics and the firmware (firmware_rig), and the
     mission's connection to the firmware. The truth link's transport rides on the rig."""
-    from groundstation.app.firmware_rig import FirmwareConfig, FirmwareRig
+    from groundstation.app.firmware_rig import FirmwareConfig, FirmwareRig, free_px4_instance, px4_connection
 
     if options.lockstep:
         raise SitlError("--lockstep flies windback's own autopilot; a firmware and the physics run in lockstep "
@@ -111,9 +111,11 @@ def _open_firmware(mission: Mission, options: FlyOptions, say):
     truth = PymavlinkTransport("udpin:127.0.0.1:0")
     a = mission.route.a_ned_m
     s = mission.sitl
+    instance = free_px4_instance() if s.firmware == "px4" else 0
+    connection = px4_connection(mission.connection, instance) if s.firmware == "px4" else mission.connection
     cfg = FirmwareConfig(firmware=s.firmware, world=s.world, seed=s.seed, spawn_ned_m=(a[0], a[1]),
                          truth_url=f"udpout:127.0.0.1:{truth.local_port}", airframe=s.airframe or "iris",
-                         vibration=s.vibration)
+                         vibration=s.vibration, instance=instance)
     try:
         rig = FirmwareRig(cfg, list(options.sitl_command) if options.sitl_command else None)
     except BaseException:
@@ -121,13 +123,13 @@ def _open_firmware(mission: Mission, options: FlyOptions, say):
         raise
     rig.truth_transport = truth
     say(f"starting {s.firmware} firmware on windback's physics: world {cfg.world}, airframe {cfg.airframe}, "
-        f"seed {cfg.seed}")
+        f"seed {cfg.seed}" + (f", PX4 instance {instance} (another PX4 holds instance 0)" if instance else ""))
     try:
         rig.start()
         deadline = time.monotonic() + FIRMWARE_CONNECT_TIMEOUT_S
         while True:
             try:
-                transport = PymavlinkTransport(mission.connection)
+                transport = PymavlinkTransport(connection)
                 break
             except LinkError:
                 rig.check()
@@ -139,7 +141,7 @@ def _open_firmware(mission: Mission, options: FlyOptions, say):
         rig.cleanup_log()
         truth.close()
         raise
-    return transport, mission.connection, rig
+    return transport, connection, rig
 
 
 def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say):

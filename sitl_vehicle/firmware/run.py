@@ -63,6 +63,8 @@ def run_firmware(args: argparse.Namespace) -> int:
         _refuse_own_autopilot_options(args)
         if args.seed < 0:
             raise CliValueError("--seed", str(args.seed), "must be >= 0")
+        if not 1 <= args.truth_sysid <= 255:
+            raise CliValueError("--truth-sysid", str(args.truth_sysid), "must be a MAVLink system id, 1..255")
         if not (math.isfinite(args.speed) and args.speed >= 0.0):
             raise CliValueError("--speed", str(args.speed), "must be >= 0 (0: as fast as the firmware answers)")
         listen = parse_firmware_url(args.firmware, args.firmware_url or DEFAULT_FIRMWARE_URL[args.firmware])
@@ -82,7 +84,7 @@ def run_firmware(args: argparse.Namespace) -> int:
         print(line, flush=True)
 
     try:
-        truth = TruthLink(truth_url) if truth_url is not None else None
+        truth = TruthLink(truth_url, system_id=args.truth_sysid) if truth_url is not None else None
         if args.firmware == "px4":
             from sitl_vehicle.firmware.px4 import Px4Bridge
             bridge = Px4Bridge(physics, LocalProjection(home), listen=listen, speed=args.speed,

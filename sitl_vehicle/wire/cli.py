@@ -168,6 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "(default tcp:127.0.0.1:4560), udp:HOST:PORT for ardupilot (default udp:127.0.0.1:9002)")
     fw.add_argument("--truth-url", default=None, help="the truth link (DEBUG_VECT TRUE_FD, TRUE_POS) to the "
                     "ground station (default udpout:127.0.0.1:14600; 'none' disables it)")
+    fw.add_argument("--truth-sysid", type=int, default=1, help="system id of the truth link's messages: the "
+                    "firmware's own (PX4 instance N is system N + 1; default 1)")
     fw.add_argument("--speed", type=float, default=1.0, help="px4: simulated seconds per wall second, 0 = as "
                     "fast as PX4 answers (default 1, real time; ArduPilot paces itself with its --speedup)")
     radio = p.add_argument_group("radio link", "applied to every datagram, both ways, on both links; in "

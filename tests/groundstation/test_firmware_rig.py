@@ -150,3 +150,37 @@ def test_the_firmware_watch_stops_the_firmware_when_the_ground_station_dies(tmp_
         for _ in range(50):
             os.kill(firmware_pid, 0)
             time.sleep(0.05)
+
+
+def test_a_second_px4_takes_the_next_instance_and_its_ports(tmp_path, monkeypatch):
+    """PX4's instance lock is a fixed path shared by every namespace: with instance 0 held by a
+    running PX4, the rig flies instance 1, whose simulator port, API port and system id shift."""
+    import fcntl
+    from groundstation.app import firmware_rig as fr
+
+    monkeypatch.setattr(fr, "PX4_LOCK", str(tmp_path / "px4_lock-{n}"))
+    assert fr.free_px4_instance() == 0                     # no lock file: free
+    (tmp_path / "px4_lock-0").write_text("")
+    assert fr.free_px4_instance() == 0                     # a stale file holds no lock
+    fd = os.open(tmp_path / "px4_lock-0", os.O_RDWR)
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)     # as a running PX4 holds it ...
+        held = subprocess_free(tmp_path)                   # ... seen from another process
+    finally:
+        os.close(fd)
+    assert held == 1
+    assert fr.px4_connection("udpin:127.0.0.1:14540", 1) == "udpin:127.0.0.1:14541"
+    assert fr.px4_connection("udpin:0.0.0.0:14540", 0) == "udpin:0.0.0.0:14540"
+    assert fr.px4_connection("udpin:127.0.0.1:15000", 2) == "udpin:127.0.0.1:15000"   # the user's own
+    args = FirmwareConfig("px4", "still", 1, (0.0, 0.0), "udpout:127.0.0.1:1", instance=1).physics_args()
+    assert args[args.index("--firmware-url") + 1] == "tcp:127.0.0.1:4561"
+    assert args[args.index("--truth-sysid") + 1] == "2"
+
+
+def subprocess_free(tmp_path) -> int:
+    """free_px4_instance() in a child process (fcntl locks do not conflict within one process)."""
+    import subprocess
+    import sys
+    code = ("import groundstation.app.firmware_rig as fr; "
+            f"fr.PX4_LOCK = {str(tmp_path / 'px4_lock-{n}')!r}; print(fr.free_px4_instance())")
+    return int(subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout)
