@@ -95,9 +95,10 @@ class ArduPilotBuild:
     defaults: Path
 
 
-def px4_or_skip() -> Px4Build:
+def px4_or_skip(instance_zero: bool = True) -> Px4Build:
     """The PX4 SITL build named by ``PX4_SITL_ROOTFS``; skips when it is unset or incomplete,
-    when namespaces are not permitted, or when another PX4 instance 0 is running."""
+    when namespaces are not permitted, or (``instance_zero``: the test starts PX4 itself as
+    instance 0) when another PX4 instance 0 is running."""
     value = os.environ.get("PX4_SITL_ROOTFS")
     if not value:
         pytest.skip("PX4_SITL_ROOTFS is not set (a PX4 v1.17 build's build/px4_sitl_default/rootfs directory)")
@@ -111,7 +112,7 @@ def px4_or_skip() -> Px4Build:
     if not (etc / "init.d-posix" / "rcS").is_file():
         pytest.skip(f"PX4_SITL_ROOTFS={value}: no etc/init.d-posix/rcS in it (not a px4_sitl_default rootfs)")
     namespace_or_skip()
-    if px4_lock_held():
+    if instance_zero and px4_lock_held():
         pytest.skip(f"another PX4 instance is running (it holds {PX4_LOCK_FILE}); PX4 SITL runs one "
                     "instance 0 per machine")
     return Px4Build(rootfs, binary, etc)

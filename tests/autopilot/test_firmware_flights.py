@@ -23,7 +23,7 @@ from pathlib import Path
 
 import pytest
 
-from autopilot_sitl import (ROOT, Flight, _is_running, ardupilot_or_skip, px4_or_skip, remove_px4_leftovers)
+from autopilot_sitl import ROOT, Flight, _is_running, ardupilot_or_skip, px4_or_skip
 # the checks every autopilot's flight must pass, collected here with this module's flight
 from autopilot_sitl import test_the_ground_station_saw_the_disarm, test_the_setpoints_never_stop_while_armed  # noqa: F401
 
@@ -42,10 +42,9 @@ def flight(request, tmp_path_factory):
     firmware = request.param
     env = dict(os.environ)
     if firmware == "px4":
-        build = px4_or_skip()
+        build = px4_or_skip(instance_zero=False)   # the rig takes a free PX4 instance itself
         env["PX4_SITL_ROOTFS"] = str(build.rootfs)
         binary = build.binary
-        remove_px4_leftovers()
     else:
         build = ardupilot_or_skip()
         env["ARDUPILOT_SITL_BIN"] = str(build.binary)
@@ -57,24 +56,32 @@ def flight(request, tmp_path_factory):
            f"groundstation.app.cli fly {shlex.quote(str(mission))} --sitl --out {shlex.quote(str(run_dir))} "
            "--no-dashboard --return-mode map")
     env["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
-    before = _processes_of(binary)
+    # the rig makes its working directories under TMPDIR: ours, so that a firmware it left running
+    # is told apart from any other flying on this machine (by its working directory)
+    own_tmp = tmp / "tmp"
+    own_tmp.mkdir()
+    env["TMPDIR"] = str(own_tmp)
     done = subprocess.run(["unshare", "-n", "bash", "-c", f"ip link set lo up && cd {shlex.quote(str(ROOT))} && {gcs}"],
                           env=env, capture_output=True, text=True, timeout=GCS_TIMEOUT_S[firmware] + 60)
-    left = _processes_of(binary) - before
+    left = _processes_of(binary, own_tmp)
     for pid in left:                   # the rig failed to stop its firmware: stop it, then fail below
         os.kill(pid, 9)
-    if firmware == "px4":
-        remove_px4_leftovers()
     f = Flight(done.returncode, run_dir, done.stdout + done.stderr, "", tmp)
     f.left_running = sorted(left)
     return f
 
 
-def _processes_of(binary: Path) -> set[int]:
+def _processes_of(binary: Path, under: Path) -> set[int]:
+    """Live processes of ``binary`` whose working directory lies under ``under``."""
     pids = set()
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit() and _is_running(int(entry.name), binary):
-            pids.add(int(entry.name))
+            try:
+                cwd = Path(os.readlink(entry / "cwd"))
+            except OSError:
+                continue
+            if cwd.is_relative_to(under):
+                pids.add(int(entry.name))
     return pids
 
 
