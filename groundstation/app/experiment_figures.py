@@ -187,7 +187,8 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     drags = sorted({o.rotor_drag_1_s for o in outcomes if o.rotor_drag_1_s is not None})
     data["rotor_drag_1_s"] = drags[0] if len(drags) == 1 else drags or None
     data["map"] = {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
-                   "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s}
+                   "lookahead_s": mission.map.lookahead_s, "vertical_lookahead_s": mission.map.vertical_lookahead_s,
+                   "lag_compensation": mission.map.lag_compensation}
     data["estimator"] = {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                          "torque_cutoff_hz": mission.estimator.torque_cutoff_hz,
                          "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,

@@ -21,6 +21,7 @@ from groundstation.app.mission import (LOOKUPS, MAX_LAG_S, MAX_LINK_TIMEOUT_S, M
 from groundstation.link.connection import ConnectionUrlError, SigningKeyError, load_signing_key, parse_connection_url
 from groundstation.link.profiles import PROFILES
 from groundstation.method import control
+from groundstation.method.dmap import LAG_COMPENSATIONS
 from windback_schema import (Checker, Choice, Integer, Nullable, Number, Record, Text, Triple, kind,
                              read_yaml)
 
@@ -194,6 +195,7 @@ _MAP = Record(MapSpec, {
     "max_distance_m": Number(gt=0.0),
     "lookahead_s": Nullable(Number(ge=0.0, le=MAX_LOOKAHEAD_S)),
     "vertical_lookahead_s": Number(ge=0.0, le=MAX_LOOKAHEAD_S),
+    "lag_compensation": Choice(LAG_COMPENSATIONS),
 })
 _SAFETY = Record(SafetySpec, {
     "geofence_min_ned_m": _POINT,

@@ -344,6 +344,14 @@ class DisturbanceMap:
         return DisturbanceMap.from_arrays(meta=meta, **a)
 
 
+LAG_COMPENSATIONS = ("shift", "invert")
+"""How the feed-forward meets the vehicle's response lag (MapFeedForward, mission key
+``map.lag_compensation``)."""
+INVERSION_STEP_FRACTION = 0.25
+"""The ``"invert"`` derivative's step, as a fraction of the lag: lookups a quarter lag either
+side of now (a centred difference, exact for a profile that is quadratic over half a lag)."""
+
+
 class MapFeedForward:
     """Map lookup for the return leg, at the point where the vehicle will be.
 
@@ -367,26 +375,43 @@ class MapFeedForward:
     its own position for its current velocity. ``rotor_drag_1_s = 0`` is the paper's record as
     it was taken. docs/control.md "The speed the record was taken at".
 
+    **Lag compensation.** The vehicle turns a commanded force into a real one through its
+    thrust-direction response, about first order with the identified lag ``tau`` (= the
+    look-ahead L). ``lag_compensation="shift"`` (the default) feeds forward the record one lag
+    ahead, ``f(t + tau)``: right for a force that changes slowly against ``tau``, but a first-order
+    lag also loses amplitude at higher rates (|G| = 1/sqrt(1 + (w tau)^2)), which a time shift does
+    not restore. ``"invert"`` feeds forward the first-order inverse of the recorded profile along
+    the path, ``f(t) + tau df/dt`` (the horizontal components; ``df/dt`` the central difference of
+    lookups a quarter lag either side), which the lag turns back into ``f(t)`` at every rate.
+    docs/control.md "Lag compensation".
+
     Parameters
     ----------
     dmap : DisturbanceMap
     lookup, k, max_distance_m, power : as :meth:`DisturbanceMap.query`.
     lookahead_s : float
-        Horizontal look-ahead L, s (>= 0; 0 is the paper's lookup at the current position).
+        Horizontal look-ahead L, s (>= 0; 0 is the paper's lookup at the current position); with
+        ``lag_compensation="invert"`` the lag ``tau`` that is inverted.
     vertical_lookahead_s : float or None
         Vertical look-ahead, s; ``None``: the same as ``lookahead_s``.
     rotor_drag_1_s : float
         Rotor momentum-drag coefficient ``mu``, 1/s (>= 0; 0: no speed correction).
     mass_kg : float
         Vehicle mass ``m``, kg (> 0; used with ``rotor_drag_1_s``).
+    lag_compensation : str
+        ``"shift"`` or ``"invert"`` (above).
     """
 
     def __init__(self, dmap: DisturbanceMap, lookup: str = DEFAULT_LOOKUP, k: int = DEFAULT_K,
                  max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M, lookahead_s: float = DEFAULT_LOOKAHEAD_S,
                  vertical_lookahead_s: float | None = None, power: float = DEFAULT_IDW_POWER,
-                 rotor_drag_1_s: float = 0.0, mass_kg: float = 1.0):
+                 rotor_drag_1_s: float = 0.0, mass_kg: float = 1.0, lag_compensation: str = "shift"):
         if lookup not in LOOKUPS:
             raise MapQueryError(f"MapFeedForward(): lookup must be one of {LOOKUPS}, got {lookup!r}")
+        if lag_compensation not in LAG_COMPENSATIONS:
+            raise MapQueryError(f"MapFeedForward(): lag_compensation must be one of {LAG_COMPENSATIONS}, "
+                                f"got {lag_compensation!r}")
+        self.lag_compensation = lag_compensation
         for name, value in (("lookahead_s", lookahead_s), ("vertical_lookahead_s", vertical_lookahead_s),
                             ("rotor_drag_1_s", rotor_drag_1_s)):
             if value is not None and not (math.isfinite(value) and value >= 0.0):
@@ -427,20 +452,38 @@ class MapFeedForward:
         """The force/torque to feed forward at reference time ``t_s`` for a vehicle at
         ``pos_ned_m`` moving at ``vel_ned_m_s`` (``None``: no speed correction); ``None`` when the
         horizontal query finds nothing within range (the vertical query falling out of range
-        alone leaves the vertical component at zero)."""
+        alone leaves the vertical component at zero). With ``lag_compensation="invert"`` the
+        first-order inverse of the profile (class docstring); where a lookup a quarter lag either
+        side finds nothing, the shifted lookup."""
+        tau = self.lookahead_s
+        if self.lag_compensation == "invert" and tau > 0.0:
+            h = INVERSION_STEP_FRACTION * tau
+            s0 = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, 0.0)
+            sp = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, h)
+            sm = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, -h)
+            if s0 is not None and sp is not None and sm is not None:
+                force = s0.force_ned_n.copy()
+                force[:2] += tau * (sp.force_ned_n[:2] - sm.force_ned_n[:2]) / (2.0 * h)
+                return MapSample(force, s0.torque_frd_nm, s0.distance_m, s0.index, s0.vel_ned_m_s)
+        return self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, tau)
+
+    def _lookup_ahead(self, t_s: float, pos_ned_m: Sequence[float], reference,
+                      vel_ned_m_s: Sequence[float] | None, lookahead_s: float) -> MapSample | None:
+        """The record ``lookahead_s`` ahead (may be negative: behind), moved to the velocity the
+        vehicle will have there; the vertical component from ``vertical_lookahead_s`` ahead."""
         # the reference now and one look-ahead on, evaluated once: the query point's offset and
         # the velocity change the speed correction needs both come from them
         x_h = np.asarray(pos_ned_m, dtype=float)
         dv_ref = np.zeros(3)
-        if self.lookahead_s:
+        if lookahead_s:
             p_now, v_now, _ = reference.kinematics(t_s)
-            p_ahead, v_ahead, _ = reference.kinematics(t_s + self.lookahead_s)
+            p_ahead, v_ahead, _ = reference.kinematics(t_s + lookahead_s)
             x_h = x_h + (p_ahead - p_now)
             dv_ref = v_ahead - v_now
         s_h = self.dmap.query(x_h, self.lookup, self.k, self.max_distance_m, self.power)
         if s_h is None:
             return None
-        if self.vertical_lookahead_s != self.lookahead_s:
+        if self.vertical_lookahead_s != lookahead_s:
             x_v = self.query_point(t_s, pos_ned_m, reference, self.vertical_lookahead_s)
             s_v = self.dmap.query(x_v, self.lookup, self.k, self.max_distance_m, self.power)
             force = s_h.force_ned_n.copy()

@@ -63,6 +63,7 @@ class MapOptions:
     max_distance_m: float
     lookahead_s: float
     vertical_lookahead_s: float
+    lag_compensation: str = "shift"  # dmap.MapFeedForward
 
 
 @dataclass(frozen=True)
@@ -139,7 +140,8 @@ class MapReturn:
         else:
             estimator = ReturnForceEstimator(ctx.residual_cutoff_hz, ctx.tick_s, initial_estimate_ned_n=ctx.fd_est_ned_n)
         feed_forward = MapFeedForward(ctx.dmap, m.lookup, m.k, m.max_distance_m, m.lookahead_s,
-                                      m.vertical_lookahead_s, rotor_drag_1_s=ctx.rotor_drag_1_s, mass_kg=ctx.mass_kg)
+                                      m.vertical_lookahead_s, rotor_drag_1_s=ctx.rotor_drag_1_s, mass_kg=ctx.mass_kg,
+                                      lag_compensation=m.lag_compensation)
         return cls(feed_forward, estimator, ctx.reference)
 
     def force(self, tick: ReturnTick) -> ReturnForce:

@@ -266,3 +266,36 @@ def test_idw_weights_the_recorded_velocity_like_the_force():
     # weights 1/d^2: d = 0.025 and 0.075 -> 9:1
     assert s.force_ned_n[1] == pytest.approx(0.1)
     assert s.vel_ned_m_s[1] == pytest.approx(0.02)
+
+
+# --- lag compensation ------------------------------------------------------------------------
+
+def test_invert_feeds_the_first_order_inverse_of_the_profile_and_shift_the_record_ahead():
+    """A profile quadratic along the path, f(e) = a e^2 north, met at constant speed v: one lag
+    tau ahead the record is a (e + v tau)^2; its first-order inverse is f + tau df/dt =
+    a e^2 + 2 a e v tau (the centred difference is exact for a quadratic). They differ by a v^2 tau^2."""
+    a = 0.5
+    m = line_map(20001, speed=0.01, force=lambda e: (a * e * e, 0.0, 0.2))   # 0.2 mm spacing
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    t0, t1 = ref.phase_times["return"]
+    t = 0.5 * (t0 + t1)                                  # mid-return: constant speed
+    p, v, _ = ref.kinematics(t)
+    tau = 0.25
+    v_e = float(v[1])
+    assert abs(v_e) > 0.9 and ref.kinematics(t + tau)[1][1] == pytest.approx(v_e)
+    shift = MapFeedForward(m, lookup="nearest", lookahead_s=tau, vertical_lookahead_s=0.0, max_distance_m=0.2)
+    inv = MapFeedForward(m, lookup="nearest", lookahead_s=tau, vertical_lookahead_s=0.0, max_distance_m=0.2,
+                         lag_compensation="invert")
+    e = float(p[1])
+    got_shift = shift.lookup_at(t, p, ref).force_ned_n
+    got_inv = inv.lookup_at(t, p, ref).force_ned_n
+    assert got_shift[0] == pytest.approx(a * (e + v_e * tau) ** 2, abs=2e-4)
+    assert got_inv[0] == pytest.approx(a * e * e + 2 * a * e * v_e * tau, abs=2e-4)
+    assert got_shift[0] - got_inv[0] == pytest.approx(a * v_e ** 2 * tau ** 2, abs=4e-4)
+    assert got_inv[2] == pytest.approx(0.2) and got_shift[2] == pytest.approx(0.2)   # vertical as before
+    # no lag: both are the record where the vehicle is
+    for mode in ("shift", "invert"):
+        ff = MapFeedForward(m, lookup="nearest", lookahead_s=0.0, max_distance_m=0.2, lag_compensation=mode)
+        assert ff.lookup_at(t, p, ref).force_ned_n[0] == pytest.approx(a * e * e, abs=2e-4)
+    with pytest.raises(MapQueryError, match="lag_compensation"):
+        MapFeedForward(m, lag_compensation="predict")
