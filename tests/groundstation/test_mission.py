@@ -223,3 +223,11 @@ def test_the_command_line_radio_is_checked_like_the_missions():
     assert m.with_link(0.2, 50, 20).sitl.link_jitter_ms == 20
     with pytest.raises(MissionError, match="sitl.link_jitter_ms: must not exceed link_delay_ms 0"):
         m.with_link(jitter_ms=3)
+
+
+def test_map_lag_compensation_is_shift_or_invert():
+    assert mission_from_dict(GOOD, "good.yaml").map.lag_compensation == "shift"
+    m = mission_from_dict({**GOOD, "map": {"lag_compensation": "invert"}}, "m.yaml")
+    assert m.map.lag_compensation == "invert"
+    with pytest.raises(MissionError, match=r"m.yaml: map.lag_compensation: must be one of shift, invert, got 'predict'"):
+        mission_from_dict({**GOOD, "map": {"lag_compensation": "predict"}}, "m.yaml")
