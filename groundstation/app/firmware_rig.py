@@ -26,7 +26,7 @@ import shutil
 import signal
 import subprocess
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.app.sitl_process import LOG_TAIL_LINES, STOP_TIMEOUT_S, SitlError, sitl_command
@@ -59,7 +59,6 @@ class FirmwareConfig:
     truth_url: str                    # where the physics sends its truth link
     airframe: str = "iris"
     vibration: bool | None = None
-    extra_env: dict = field(default_factory=dict)
     instance: int = 0                 # PX4's instance number (px4 -i N): its ports and system id shift by N
 
     def physics_args(self) -> list[str]:
@@ -186,8 +185,10 @@ def watched(command: list[str], parent_pid: int) -> list[str]:
 class FirmwareRig:
     """The physics child and the firmware child of one flight (``start``, ``check``, ``stop``)."""
 
-    def __init__(self, config: FirmwareConfig, sitl: list[str] | None = None):
+    def __init__(self, config: FirmwareConfig, sitl: list[str] | None = None, truth_transport=None):
         self.config = config
+        # the ground station's end of the physics' truth link (config.truth_url), closed by stop()
+        self.truth_transport = truth_transport
         self.build = firmware_build(config.firmware)
         self.workdir = Path(tempfile.mkdtemp(prefix=f"windback-{config.firmware}-"))
         self.physics_log = self.workdir / "physics.log"
@@ -206,7 +207,6 @@ class FirmwareRig:
 
     def _firmware_command(self) -> tuple[list[str], dict, Path]:
         env = dict(os.environ)
-        env.update(self.config.extra_env)
         if self.config.firmware == "px4":
             build_dir = self.build.parent
             work = self.workdir / "px4"
@@ -271,6 +271,8 @@ class FirmwareRig:
                     except ProcessLookupError:
                         pass
                     p.wait(timeout=STOP_TIMEOUT_S)
+        if self.truth_transport is not None:
+            self.truth_transport.close()
         if self.procs:
             self.returncode = self.procs[0].returncode
         if self.config.firmware == "px4" and px4_instance_free(self.config.instance):

@@ -117,11 +117,10 @@ def _open_firmware(mission: Mission, options: FlyOptions, say):
                          truth_url=f"udpout:127.0.0.1:{truth.local_port}", airframe=s.airframe or "iris",
                          vibration=s.vibration, instance=instance)
     try:
-        rig = FirmwareRig(cfg, list(options.sitl_command) if options.sitl_command else None)
+        rig = FirmwareRig(cfg, list(options.sitl_command) if options.sitl_command else None, truth_transport=truth)
     except BaseException:
         truth.close()
         raise
-    rig.truth_transport = truth
     say(f"starting {s.firmware} firmware on windback's physics: world {cfg.world}, airframe {cfg.airframe}, "
         f"seed {cfg.seed}" + (f", PX4 instance {instance} (another PX4 holds instance 0)" if instance else ""))
     try:
@@ -139,7 +138,6 @@ def _open_firmware(mission: Mission, options: FlyOptions, say):
     except BaseException:
         rig.stop()
         rig.cleanup_log()
-        truth.close()
         raise
     return transport, connection, rig
 
@@ -286,9 +284,6 @@ def _finish(connection: Connection | None, sitl: SitlProcess | None) -> None:
     if sitl is not None:
         sitl.stop()
         sitl.cleanup_log()
-        truth = getattr(sitl, "truth_transport", None)
-        if truth is not None:
-            truth.close()
 
 
 __all__ = ["FlyOptions", "FlightResult", "FlightRunner", "fly", "Abort", "NoLinkError", "LinkError", "SitlError",

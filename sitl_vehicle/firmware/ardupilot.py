@@ -52,6 +52,10 @@ class JsonBridgeStats:
     first_packet_t_s: float | None = None
     armed: bool = False
 
+    @property
+    def firmware_messages(self) -> int:
+        return self.packets
+
 
 def parse_servo_packet(data: bytes) -> tuple[int, int, tuple[int, ...]] | None:
     """(frame_rate Hz, frame_count, pwm us ...) of a servo packet, or None if it is not one."""
@@ -158,7 +162,7 @@ class ArduPilotBridge:
         self.t_us += dt_us
         self.stats.steps += 1
         if self.truth is not None:
-            self.truth.maybe_send(self.t_us, self.physics.truth())
+            self.truth.maybe_send(self.t_us, self.physics)
         self._last_reply = reply = self.state_json()
         return reply
 

@@ -127,7 +127,6 @@ class TruthSample:
     rate_frd_rad_s: Vec3
     force_ned_n: Vec3          # the aerodynamic disturbance force (StepInfo.true_force_ned_n)
     torque_frd_nm: Vec3        # the aerodynamic disturbance torque
-    accel_ned_m_s2: Vec3       # the true kinematic acceleration (gravity included)
     on_ground: bool
 
 
@@ -162,7 +161,6 @@ class FirmwarePhysics:
         self.accel_frd_m_s2: Vec3 = (0.0, 0.0, -params.gravity_m_s2)
         self.gyro_frd_rad_s: Vec3 = (0.0, 0.0, 0.0)
         self.last_info: StepInfo = self.dynamics.last_info
-        self._accel_ned: Vec3 = (0.0, 0.0, 0.0)
         self.thrust_cmd_n: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def step(self, dt_s: float, motor_out: Sequence[float], armed: bool) -> StepInfo:
@@ -171,7 +169,6 @@ class FirmwarePhysics:
             raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
         t0 = self.t_s
         d = self.dynamics
-        v0 = tuple(d.vel_ned_m_s)
         self.world.wind.advance(t0, dt_s)
         self.thrust_cmd_n = cmd = self.motors.thrust_n(motor_out, armed)
         info = d.step(t0, dt_s, cmd)
@@ -182,8 +179,6 @@ class FirmwarePhysics:
             v = self._vibration.sample(dt_s, info.motor_thrust_mean_n)
             f = (f[0] + v[0], f[1] + v[1], f[2] + v[2])
         self.accel_frd_m_s2, self.gyro_frd_rad_s = self._imu.sample(t, dt_s, f, d.rate_frd_rad_s)
-        v1 = d.vel_ned_m_s
-        self._accel_ned = ((v1[0] - v0[0]) / dt_s, (v1[1] - v0[1]) / dt_s, (v1[2] - v0[2]) / dt_s)
         self.last_info = info
         return info
 
@@ -224,6 +219,5 @@ class FirmwarePhysics:
             rate_frd_rad_s=tuple(float(v) for v in d.rate_frd_rad_s),
             force_ned_n=tuple(info.true_force_ned_n),
             torque_frd_nm=tuple(info.true_torque_frd_nm),
-            accel_ned_m_s2=self._accel_ned,
             on_ground=bool(info.on_ground),
         )

@@ -72,7 +72,10 @@ class BridgeStats:
     actuator_messages: int = 0
     first_actuator_t_s: float | None = None
     armed: bool = False
-    late_s: float = 0.0
+
+    @property
+    def firmware_messages(self) -> int:
+        return self.actuator_messages
 
 
 class Px4Bridge:
@@ -240,7 +243,7 @@ class Px4Bridge:
                 if self.t_us % ODOMETRY_PERIOD_US == 0:
                     self._send(self._odometry_msg())
                 if self.truth is not None:
-                    self.truth.maybe_send(self.t_us, p.truth())
+                    self.truth.maybe_send(self.t_us, p)
                 started = self.stats.first_actuator_t_s is not None
                 if not self._read_actuators(ACTUATOR_WAIT_S if started else 0.0) and started:
                     if self._stop:
@@ -253,8 +256,6 @@ class Px4Bridge:
                     ahead = (self.t_us - t0_us) / 1e6 / self.speed - (time.monotonic() - wall0)
                     if ahead > 0.0:
                         time.sleep(ahead)
-                    else:
-                        self.stats.late_s = max(self.stats.late_s, -ahead)
                 elif not started:
                     time.sleep(dt_s)     # PX4 boots on the wall clock's pace until it answers
         finally:

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
-import signal
 import sys
 
 from sitl_vehicle.wire.errors import CliValueError, WireError
@@ -55,14 +53,13 @@ def run_firmware(args: argparse.Namespace) -> int:
     from sitl_vehicle.firmware.truth import TruthLink
     from sitl_vehicle.params import ParamsError
     from sitl_vehicle.physics.wind import WorldError, load_world
-    from sitl_vehicle.wire.cli import parse_home, parse_spawn, vehicle_params, watch_parent
+    from sitl_vehicle.wire.cli import check_common_options, install_stop, vehicle_params
     from sitl_vehicle.wire.geo import LocalProjection
     from sitl_vehicle.wire.link import parse_link_url
 
     try:
         _refuse_own_autopilot_options(args)
-        if args.seed < 0:
-            raise CliValueError("--seed", str(args.seed), "must be >= 0")
+        spawn, home = check_common_options(args)
         if not 1 <= args.truth_sysid <= 255:
             raise CliValueError("--truth-sysid", str(args.truth_sysid), "must be a MAVLink system id, 1..255")
         if not (math.isfinite(args.speed) and args.speed >= 0.0):
@@ -70,8 +67,6 @@ def run_firmware(args: argparse.Namespace) -> int:
         listen = parse_firmware_url(args.firmware, args.firmware_url or DEFAULT_FIRMWARE_URL[args.firmware])
         truth_text = DEFAULT_TRUTH_URL if args.truth_url is None else args.truth_url
         truth_url = None if truth_text.strip().lower() in ("", "none") else parse_link_url(truth_text)
-        spawn = parse_spawn(args.spawn)
-        home = parse_home(args.home)
         params = vehicle_params(args)
         world = load_world(args.world, seed=args.seed)
         physics = FirmwarePhysics(params, world, seed=args.seed, spawn_ned_m=spawn,
@@ -96,15 +91,7 @@ def run_firmware(args: argparse.Namespace) -> int:
         print(f"sitl: cannot open the firmware link {listen[0]}:{listen[1]}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
 
-    def _stop(signum: int, frame: object) -> None:
-        bridge.stop()
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    if args.parent_pid is not None:
-        def _parent_exited(message: str) -> None:
-            print(f"sitl: {message}: stopping", flush=True)
-            os.kill(os.getpid(), signal.SIGTERM)
-        watch_parent(args.parent_pid, _parent_exited)
+    install_stop(bridge.stop, args.parent_pid)
 
     print(f"sitl ready: firmware {args.firmware} on {listen[0]}:{bridge.port}; world {world.name}; "
           f"airframe {args.params or 'windback'} ({params.mass_kg:g} kg, {params.max_thrust_total_n:g} N); "
@@ -116,9 +103,8 @@ def run_firmware(args: argparse.Namespace) -> int:
         print(f"sitl: firmware link: {exc}", file=sys.stderr, flush=True)
         code = EXIT_FIRMWARE_LINK
     finally:
-        st = bridge.stats
         print(f"sitl stopped: firmware {args.firmware}, simulated {physics.t_s:.3f} s, {physics.steps} steps, "
-              f"{getattr(st, 'actuator_messages', getattr(st, 'packets', 0))} firmware messages"
+              f"{bridge.stats.firmware_messages} firmware messages"
               f"{', truth samples ' + str(truth.sent) if truth is not None else ''}", flush=True)
         if truth is not None:
             truth.close()

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_vehicle.firmware.physics import TruthSample
+from sitl_vehicle.firmware.physics import FirmwarePhysics
 from sitl_vehicle.wire.link import Link, LinkUrl
 
 TRUTH_RATE_HZ = 50.0
@@ -33,10 +33,13 @@ class TruthLink:
         self._next_us = 0
         self.sent = 0
 
-    def maybe_send(self, t_us: int, truth: TruthSample) -> None:
+    def maybe_send(self, t_us: int, physics: FirmwarePhysics) -> None:
+        """Send the physics' truth if a sample is due at ``t_us`` (called every exchange with the
+        firmware: the sample is built only when due)."""
         if t_us < self._next_us:
             return
         self._next_us = t_us - t_us % self._period_us + self._period_us
+        truth = physics.truth()
         f = truth.force_ned_n
         self.link.send(mavlink.MAVLink_debug_vect_message(b"TRUE_FD", t_us, f[0], f[1], f[2]))
         p = truth.pos_ned_m

@@ -216,6 +216,34 @@ def vehicle_params(args: argparse.Namespace):
     return load_params(path, overrides=overrides)
 
 
+def check_common_options(args: argparse.Namespace) -> tuple[tuple[float, float, float], GeoPoint]:
+    """The options both kinds of ``sitl`` take, checked: seed, parent pid, spawn, heading and
+    home. Returns (spawn N, E, D, home); raises CliValueError."""
+    if args.seed < 0:
+        raise CliValueError("--seed", str(args.seed), "must be >= 0")
+    if args.parent_pid is not None and args.parent_pid <= 0:
+        raise CliValueError("--parent-pid", str(args.parent_pid), "must be a process id > 0")
+    spawn = parse_spawn(args.spawn)
+    home = parse_home(args.home)
+    if not math.isfinite(args.spawn_yaw_deg):
+        raise CliValueError("--spawn-yaw-deg", str(args.spawn_yaw_deg), "must be finite")
+    return spawn, home
+
+
+def install_stop(stop, parent_pid: int | None) -> None:
+    """Call ``stop()`` on SIGINT and SIGTERM, and (``parent_pid``) once that process has exited,
+    by sending ourselves SIGTERM from the watch thread."""
+    def _stop(signum: int, frame: object) -> None:
+        stop()
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    if parent_pid is not None:
+        def _parent_exited(message: str) -> None:
+            print(f"sitl: {message}: stopping", flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)
+        watch_parent(parent_pid, _parent_exited)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = join_number_lists(sys.argv[1:] if argv is None else argv)
@@ -230,14 +258,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sitl_vehicle.wire.server import VehicleServer
 
     try:
-        if args.seed < 0:
-            raise CliValueError("--seed", str(args.seed), "must be >= 0")
-        if args.parent_pid is not None and args.parent_pid <= 0:
-            raise CliValueError("--parent-pid", str(args.parent_pid), "must be a process id > 0")
-        spawn = parse_spawn(args.spawn)
-        home = parse_home(args.home)
-        if not math.isfinite(args.spawn_yaw_deg):
-            raise CliValueError("--spawn-yaw-deg", str(args.spawn_yaw_deg), "must be finite")
+        spawn, home = check_common_options(args)
         api_url = parse_link_url(args.api_url)
         gcs_url = None if args.gcs_url.strip().lower() in ("", "none") else parse_link_url(args.gcs_url)
         key = read_signing_key(args.signing_key_file) if args.signing_key_file else None
@@ -265,15 +286,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.set_wakeup_fd(wake_w.fileno())
     server.set_wakeup_socket(wake_r)
 
-    def _stop(signum: int, frame: object) -> None:
-        server.stop()
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    if args.parent_pid is not None:
-        def _parent_exited(message: str) -> None:
-            print(f"sitl: {message}: stopping", flush=True)
-            os.kill(os.getpid(), signal.SIGTERM)  # the handler above, woken through the wakeup fd
-        watch_parent(args.parent_pid, _parent_exited)
+    install_stop(server.stop, args.parent_pid)  # the handler wakes the server through the wakeup fd
 
     links = " ".join(f"{ep.role} {ep.link.url} (from {ep.link.local_address[0]}:{ep.link.local_address[1]})"
                      for ep in server.endpoints)

@@ -20,7 +20,6 @@ Every ``*_or_skip`` function skips the calling test with the reason when somethi
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import shlex
@@ -138,20 +137,9 @@ def ardupilot_or_skip() -> ArduPilotBuild:
 
 
 def px4_lock_held() -> bool:
-    """Whether a running PX4 holds its instance lock (an fcntl lock: a stale file holds none)."""
-    try:
-        fd = os.open(PX4_LOCK_FILE, os.O_RDWR)
-    except OSError:
-        return False
-    try:
-        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        return True
-    else:
-        fcntl.lockf(fd, fcntl.LOCK_UN)
-        return False
-    finally:
-        os.close(fd)
+    """Whether a running PX4 holds instance 0's lock (the ground station's own check)."""
+    from groundstation.app.firmware_rig import px4_instance_free
+    return not px4_instance_free(0)
 
 
 def remove_px4_leftovers() -> None:
