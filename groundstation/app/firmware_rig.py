@@ -9,7 +9,8 @@ The mission's ``sitl.firmware`` names the firmware; its build comes from the env
   simulator of its own: it connects to ours on TCP 4560) in a fresh working directory, so that
   no parameter, mission or log of an earlier run leaks in.
 - ArduPilot: ``ARDUPILOT_SITL_BIN``, the ``arducopter`` binary. It runs as ``arducopter --model
-  JSON --speedup 1 --defaults FILES -I0`` in a fresh working directory; FILES are the firmware's
+  JSON --speedup 1 --defaults FILES -I0 --home HOME`` in a fresh working directory (the physics
+  gets the same HOME and sets ArduPilot's EKF origin there); FILES are the firmware's
   own SITL defaults ``copter.parm`` and ``copter-X.parm`` (its generic quad's gains, an X frame;
   from the source tree the build sits in) and windback's
   ``groundstation/app/firmware/ardupilot_windback.parm``.
@@ -43,6 +44,11 @@ PX4_MAX_INSTANCES = 10
 PX4_LOCK = "/tmp/px4_lock-{n}"
 PX4_SOCK = "/tmp/px4-sock-{n}"
 """PX4's instance lock and command socket: fixed paths, shared by every network namespace."""
+ARDUPILOT_HOME = "-35.363261,149.165230,584.0"
+"""ArduPilot's home (its SITL's default, CMAC in Tools/autotest/locations.txt), given to both
+arducopter (``--home LAT,LON,ALT,HEADING``) and the physics (``--home``): the physics reports
+positions from it and sets ArduPilot's EKF origin there (``sitl --origin-url``), so ArduPilot's
+local frame is the world's."""
 PACKAGE_FIRMWARE_DIR = Path(__file__).with_name("firmware")
 ARDUPILOT_PARAMS = PACKAGE_FIRMWARE_DIR / "ardupilot_windback.parm"
 PX4_PARAMS = PACKAGE_FIRMWARE_DIR / "px4_windback.params"
@@ -68,6 +74,8 @@ class FirmwareConfig:
         if self.firmware == "px4" and self.instance:
             a += ["--firmware-url", f"tcp:127.0.0.1:{PX4_SIMULATOR_PORT + self.instance}",
                   "--truth-sysid", str(1 + self.instance)]
+        if self.firmware == "ardupilot":   # the home arducopter is given (ardupilot_home_arg)
+            a.append(f"--home={ARDUPILOT_HOME}")
         if self.vibration is not None:
             a.append("--vibration" if self.vibration else "--no-vibration")
         return a
@@ -222,7 +230,8 @@ class FirmwareRig:
         work = self.workdir / "ardupilot"
         work.mkdir()
         defaults = ",".join(str(p) for p in ardupilot_defaults(self.build))
-        return [str(self.build), "--model", "JSON", "--speedup", "1", "--defaults", defaults, "-I0"], env, work
+        return [str(self.build), "--model", "JSON", "--speedup", "1", "--defaults", defaults, "-I0",
+                "--home", f"{ARDUPILOT_HOME},0"], env, work
 
     def _spawn(self, cmd: list[str], log: Path, env=None, cwd=None) -> subprocess.Popen:
         fh = open(log, "wb")

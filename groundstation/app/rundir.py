@@ -298,6 +298,8 @@ class FlightFacts:
     setpoint_timing: dict | None = None  # SetpointTiming.as_dict()
     thrust_scale: dict | None = None  # method.hover.HoverThrustScale.as_dict()
     trips: dict | None = None  # method.trips.merge_trips's figures (gcs fly --map)
+    # the autopilot's local position minus the simulator's TRUE_POS at take-off, m NED (a firmware rig)
+    truth_frame_offset_m: tuple[float, float, float] | None = None
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -343,6 +345,8 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                     "rotor_drag_1_s": mission.vehicle.rotor_drag_1_s, "rotor_drag_source": rotor_drag_source,
                     "thrust_scale": facts.thrust_scale},
         "response_lag": facts.response_lag,
+        "truth_frame_offset_m": (list(facts.truth_frame_offset_m) if facts.truth_frame_offset_m is not None
+                                 else None),
         "setpoint_timing": facts.setpoint_timing,
         "ticks": facts.ticks,
         "vehicle_time_s": facts.vehicle_time_s,

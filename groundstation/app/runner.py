@@ -182,6 +182,7 @@ class FlightRunner:
         self.position_velocity = PositionVelocity()
         self._velocity_tick: tuple[TickSample, tuple] | None = None  # this tick's sample and velocity
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
+        self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
 
@@ -523,4 +524,4 @@ class FlightRunner:
                                   response_lag=dict(self.timing.as_dict(), **self._velocity_facts()),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
                                   thrust_scale=self.hover.as_dict() if self.hover is not None else None,
-                                  trips=self.trips)
+                                  trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m)

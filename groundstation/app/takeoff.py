@@ -9,6 +9,7 @@ vehicle's motors do not yet follow (ArduPilot), :func:`take_off` starts the miss
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import all as mavlink2
@@ -29,6 +30,12 @@ PREFLIGHT_TIMEOUT_S = 3.0
 """Vehicle seconds of streaming within which attitude and IMU data must have arrived."""
 MIN_TICK_RATE_FRACTION = 0.9
 """Warn before take-off when the vehicle's positions come at less than this fraction of 50 Hz."""
+TRUTH_FRAME_TOLERANCE_M = 0.25
+"""Warn when the autopilot's local position on the ground lies further than this, m, from the
+simulator's true position (TRUE_POS): its local frame is then not the world's, and the route flies
+away from the flow it was drawn across. A GNSS- or vision-fused estimate at rest is within a few
+centimetres of the truth; 0.25 m is under the radius of the firmware worlds' jet nozzle (0.33 m,
+jet_iris: docs/physics.md)."""
 
 
 def tick_stream(r: "FlightRunner", s: TickSample) -> None:
@@ -127,10 +134,27 @@ def tick_spin_up(r: "FlightRunner", s: TickSample) -> None:
     r.send(r.level_q(), thrust_n, s.time_ms)
 
 
+def check_truth_frame(r: "FlightRunner", pos_ned_m: tuple[float, float, float]) -> None:
+    """Where the simulator sends its true position (a firmware's physics), compare it with the
+    autopilot's local position: report.json ``truth_frame_offset_m``, and a warning when they
+    disagree by more than TRUTH_FRAME_TOLERANCE_M horizontally."""
+    true = r.telemetry.true_pos_ned_m
+    if true is None:
+        return
+    off = tuple(float(p - t) for p, t in zip(pos_ned_m, true))
+    r.truth_frame_offset_m = off
+    if math.hypot(off[0], off[1]) > TRUTH_FRAME_TOLERANCE_M:
+        r.warnings.append(f"the autopilot's local position is {off[0]:+.2f} m north, {off[1]:+.2f} m east of the "
+                          "simulator's true position: its local frame is not the world's, and the route flies "
+                          "that far from where the mission drew it")
+        r.say(f"warning: {r.warnings[-1]}")
+
+
 def take_off(r: "FlightRunner", s: TickSample) -> None:
     """Start the mission's reference here and now."""
     m = r.mission
     r.start_ned_m = (float(s.pos_ned_m[0]), float(s.pos_ned_m[1]), float(s.pos_ned_m[2]))
+    check_truth_frame(r, r.start_ned_m)
     r.yaw_rad = yaw_from_quat(s.q_wxyz)
     r.reference = RoundTripReference(
         r.start_ned_m, m.takeoff_altitude_m, m.route.points_ned_m, m.outbound.speed_m_s,

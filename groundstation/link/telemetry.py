@@ -13,7 +13,8 @@ Streams and units (MAVLink common.xml):
 - ATTITUDE_QUATERNION: q1..q4 = w, x, y, z (FRD -> NED), rollspeed.. (rad/s, FRD)
 - HIGHRES_IMU: xacc.. (m/s^2, FRD specific force), xgyro.. (rad/s), time_usec
 - DEBUG_VECT ``TAU_D``: onboard disturbance-torque estimate, x, y, z N m FRD;
-  ``TRUE_FD``: simulator truth, disturbance force N NED (SITL only)
+  ``TRUE_FD``: simulator truth, disturbance force N NED (SITL only); ``TRUE_POS``: simulator
+  truth, position m NED in the world's frame (a firmware's physics only: docs/wire.md "Truth link")
 - EXTENDED_SYS_STATE: landed_state (MAV_LANDED_STATE)
 
 ACTUATOR_OUTPUT_STATUS is not read: the force estimate uses the commanded thrust through the motor
@@ -158,6 +159,7 @@ class Telemetry:
         self._acc_n = 0
         self.tau_d_frd_nm: tuple[float, float, float] | None = None
         self.true_fd_ned_n: tuple[float, float, float] | None = None
+        self.true_pos_ned_m: tuple[float, float, float] | None = None  # TRUE_POS, not in TickSample
         self.landed_state = mavlink2.MAV_LANDED_STATE_UNDEFINED
         self.battery_voltage_v: float | None = None
         self.sys_status_count = 0  # SYS_STATUS received; its MAV_SYS_STATUS_SENSOR bitmasks below
@@ -263,7 +265,7 @@ class Telemetry:
         name = m.name
         if isinstance(name, bytes):
             name = name.decode("ascii", "replace")
-        if name not in ("TAU_D", "TRUE_FD"):
+        if name not in ("TAU_D", "TRUE_FD", "TRUE_POS"):
             return
         v = (m.x, m.y, m.z)
         if not all(math.isfinite(c) for c in v):
@@ -271,8 +273,10 @@ class Telemetry:
             return
         if name == "TAU_D":
             self.tau_d_frd_nm = v
-        else:
+        elif name == "TRUE_FD":
             self.true_fd_ned_n = v
+        else:
+            self.true_pos_ned_m = v
 
     def _on_attitude_target(self, m) -> None:
         """The setpoint the vehicle is applying (its thrust, its time): handed to ``on_setpoint_echo``."""

@@ -34,6 +34,21 @@ def parse_firmware_url(firmware: str, text: str) -> tuple[str, int]:
     return parts[1], port
 
 
+def parse_origin_url(text: str) -> str:
+    """``tcp:HOST:PORT`` of ArduPilot's MAVLink port for ``--origin-url``, checked."""
+    parts = text.split(":")
+    if len(parts) != 3 or parts[0] != "tcp" or not parts[1]:
+        raise CliValueError("--origin-url", text, "expected tcp:HOST:PORT (ArduPilot SITL's SERIAL1 is "
+                            "tcp:127.0.0.1:5762) or none")
+    try:
+        port = int(parts[2])
+    except ValueError:
+        raise CliValueError("--origin-url", text, "port must be a number") from None
+    if not 0 < port <= 65535:
+        raise CliValueError("--origin-url", text, "port must be in 1..65535")
+    return text
+
+
 def _refuse_own_autopilot_options(args: argparse.Namespace) -> None:
     """Options that configure windback's own autopilot or its links mean nothing with a firmware."""
     if args.lockstep:
@@ -67,6 +82,15 @@ def run_firmware(args: argparse.Namespace) -> int:
         listen = parse_firmware_url(args.firmware, args.firmware_url or DEFAULT_FIRMWARE_URL[args.firmware])
         truth_text = DEFAULT_TRUTH_URL if args.truth_url is None else args.truth_url
         truth_url = None if truth_text.strip().lower() in ("", "none") else parse_link_url(truth_text)
+        origin_url = None
+        if args.firmware == "ardupilot":
+            from sitl_vehicle.firmware.origin import DEFAULT_ORIGIN_URL
+            origin_text = DEFAULT_ORIGIN_URL if args.origin_url is None else args.origin_url.strip()
+            if origin_text.lower() not in ("", "none"):
+                origin_url = parse_origin_url(origin_text)
+        elif args.origin_url is not None:
+            raise CliValueError("--origin-url", args.origin_url, "applies to --firmware ardupilot only (PX4's "
+                                "local frame is the motion-capture pose's, the world's)")
         params = vehicle_params(args)
         world = load_world(args.world, seed=args.seed)
         physics = FirmwarePhysics(params, world, seed=args.seed, spawn_ned_m=spawn,
@@ -92,6 +116,10 @@ def run_firmware(args: argparse.Namespace) -> int:
         return EXIT_BAD_INPUT
 
     install_stop(bridge.stop, args.parent_pid)
+    origin = None
+    if origin_url is not None:
+        from sitl_vehicle.firmware.origin import OriginSetter
+        origin = OriginSetter(origin_url, home, log=log).start()
 
     print(f"sitl ready: firmware {args.firmware} on {listen[0]}:{bridge.port}; world {world.name}; "
           f"airframe {args.params or 'windback'} ({params.mass_kg:g} kg, {params.max_thrust_total_n:g} N); "
@@ -108,6 +136,8 @@ def run_firmware(args: argparse.Namespace) -> int:
               f"{', truth samples ' + str(truth.sent) if truth is not None else ''}", flush=True)
         if truth is not None:
             truth.close()
+        if origin is not None:
+            origin.stop()
     return code
 
 

@@ -4,7 +4,7 @@
          [--signing-key-file F] [--spawn N,E[,D]] [--params FILE] [--[no-]vibration]
          [--home LAT,LON,ALT] [--link-loss P] [--link-delay-ms D] [--link-jitter-ms J]
          [--parent-pid PID] [--allow-other-senders]
-    sitl --firmware px4|ardupilot [--firmware-url URL] [--truth-url URL] [--speed X]
+    sitl --firmware px4|ardupilot [--firmware-url URL] [--truth-url URL] [--origin-url URL] [--speed X]
          [--world ...] [--seed N] [--spawn ...] [--params FILE|iris] [--home ...] [--parent-pid PID]
 
 With ``--firmware``, sitl is the physics of a real PX4 or ArduPilot SITL build (which serves
@@ -152,8 +152,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vibration", action=argparse.BooleanOptionalAction, default=None,
                    help="rotor vibration in the accelerometer on (--vibration) or off (--no-vibration); "
                         "default: the parameter file's imu_vibration_enabled (on in the packaged file)")
-    p.add_argument("--home", default=DEFAULT_HOME, help="LAT,LON,ALT of the local NED origin "
-                   f"(default {DEFAULT_HOME}, as PX4 SITL)")
+    p.add_argument("--home", default=None, help="LAT,LON,ALT of the local NED origin "
+                   f"(default {DEFAULT_HOME}, as PX4 SITL; with --firmware ardupilot, ArduPilot SITL's "
+                   "default home, which must be the one arducopter was given)")
     p.add_argument("--parent-pid", type=int, metavar="PID", help="stop, as on SIGTERM, once process PID has "
                    "exited (gcs fly --sitl passes its own, so the vehicle never outlives it)")
     p.add_argument("--allow-other-senders", action="store_true", help="while one system flies the vehicle in "
@@ -170,6 +171,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "ground station (default udpout:127.0.0.1:14600; 'none' disables it)")
     fw.add_argument("--truth-sysid", type=int, default=1, help="system id of the truth link's messages: the "
                     "firmware's own (PX4 instance N is system N + 1; default 1)")
+    fw.add_argument("--origin-url", default=None, help="ardupilot: the MAVLink port on which the physics sets "
+                    "ArduPilot's EKF origin to --home, so that its local frame is the world's (default "
+                    "tcp:127.0.0.1:5762, SITL's SERIAL1; 'none' leaves the origin to ArduPilot: its first GNSS fix)")
     fw.add_argument("--speed", type=float, default=1.0, help="px4: simulated seconds per wall second, 0 = as "
                     "fast as PX4 answers (default 1, real time; ArduPilot paces itself with its --speedup)")
     radio = p.add_argument_group("radio link", "applied to every datagram, both ways, on both links; in "
@@ -216,6 +220,15 @@ def vehicle_params(args: argparse.Namespace):
     return load_params(path, overrides=overrides)
 
 
+def default_home(firmware: str | None) -> str:
+    """``--home`` when not given: the firmware's own SITL default (ArduPilot's CMAC; PX4's Zurich,
+    which windback's own vehicle uses too)."""
+    if firmware == "ardupilot":
+        from sitl_vehicle.firmware.origin import ARDUPILOT_DEFAULT_HOME
+        return ARDUPILOT_DEFAULT_HOME
+    return DEFAULT_HOME
+
+
 def check_common_options(args: argparse.Namespace) -> tuple[tuple[float, float, float], GeoPoint]:
     """The options both kinds of ``sitl`` take, checked: seed, parent pid, spawn, heading and
     home. Returns (spawn N, E, D, home); raises CliValueError."""
@@ -224,7 +237,7 @@ def check_common_options(args: argparse.Namespace) -> tuple[tuple[float, float, 
     if args.parent_pid is not None and args.parent_pid <= 0:
         raise CliValueError("--parent-pid", str(args.parent_pid), "must be a process id > 0")
     spawn = parse_spawn(args.spawn)
-    home = parse_home(args.home)
+    home = parse_home(args.home if args.home is not None else default_home(getattr(args, "firmware", None)))
     if not math.isfinite(args.spawn_yaw_deg):
         raise CliValueError("--spawn-yaw-deg", str(args.spawn_yaw_deg), "must be finite")
     return spawn, home

@@ -39,8 +39,12 @@ class FakeVehicle:
                  refuse_offboard=False, autopilot: str = "px4", position_after_setpoints: int = 0,
                  report_prearm: bool = False, signing_key: bytes | None = None, velocity_error=None,
                  height_error=None, land_detect_s: float = 0.0, land_detector: bool = True,
-                 refuse_arm_until_ms: int = 0, arm_refusal: int = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED):
+                 refuse_arm_until_ms: int = 0, arm_refusal: int = mavlink2.MAV_RESULT_TEMPORARILY_REJECTED,
+                 local_frame_offset_ned_m=None):
         self.mass_kg = mass_kg
+        # not None: also send the simulator's TRUE_POS, which is the local position minus this
+        # (an autopilot whose local frame is not the world's)
+        self.local_frame_offset_ned_m = local_frame_offset_ned_m
         # velocity_error(t_s) -> NED m/s added to the reported velocity (an estimator's wander)
         self.velocity_error = velocity_error
         # height_error(t_s) -> m added to the reported down position (an estimate that drifts)
@@ -238,6 +242,9 @@ class FakeVehicle:
         if self.send_true_fd:
             fd = self._last_fd
             c.send(mav.debug_vect_encode(b"TRUE_FD", self.t_ms * 1000, fd[0], fd[1], fd[2]))
+        if self.local_frame_offset_ned_m is not None:
+            tp = [p - o for p, o in zip(self.pos, self.local_frame_offset_ned_m)]
+            c.send(mav.debug_vect_encode(b"TRUE_POS", self.t_ms * 1000, tp[0], tp[1], tp[2]))
         landed = mavlink2.MAV_LANDED_STATE_ON_GROUND if self.landed else mavlink2.MAV_LANDED_STATE_IN_AIR
         c.send(mav.extended_sys_state_encode(0, landed))
         ready = self.setpoints >= self.position_after_setpoints

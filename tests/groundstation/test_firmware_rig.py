@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.app.firmware_rig import (ARDUPILOT_PARAMS, PX4_PARAMS, FirmwareConfig, FirmwareRig,
+from groundstation.app.firmware_rig import (ARDUPILOT_HOME, ARDUPILOT_PARAMS, PX4_PARAMS, FirmwareConfig, FirmwareRig,
                                             ardupilot_defaults, firmware_build, read_param_file)
 from groundstation.app.mission import MissionError, load_mission, mission_from_dict
 from groundstation.app.sitl_process import SitlError
@@ -104,7 +104,10 @@ def test_ardupilot_takes_its_own_defaults_then_windbacks(tmp_path, monkeypatch):
     rig = FirmwareRig(FirmwareConfig("ardupilot", "jet_iris", 1, (0.0, 0.0), "udpout:127.0.0.1:1"), sitl=["sitl"])
     try:
         assert rig.firmware_cmd[:5] == [str(binary), "--model", "JSON", "--speedup", "1"]
-        assert rig.firmware_cmd[-1] == "-I0" and str(ARDUPILOT_PARAMS) in rig.firmware_cmd[6]
+        assert "-I0" in rig.firmware_cmd and str(ARDUPILOT_PARAMS) in rig.firmware_cmd[6]
+        # the same home for both: the physics sets ArduPilot's EKF origin there (its frame is the world's)
+        assert rig.firmware_cmd[-2:] == ["--home", f"{ARDUPILOT_HOME},0"]
+        assert f"--home={ARDUPILOT_HOME}" in rig.physics_cmd
     finally:
         rig.cleanup_log()
 

@@ -219,6 +219,26 @@ def test_arming_refused_for_good_aborts(tmp_path):
     assert result.aborted and "MAV_RESULT_FAILED" in result.abort_reason and vehicle.arm_attempts == 1
 
 
+def test_a_local_frame_that_is_not_the_worlds_is_reported(tmp_path):
+    """Where the simulator sends TRUE_POS (a firmware's physics), the autopilot's local position
+    at take-off is compared with it: report.json holds the offset, and one beyond
+    TRUTH_FRAME_TOLERANCE_M is a warning (ArduPilot's EKF origin at the spawn point, not home)."""
+    from groundstation.app.takeoff import TRUTH_FRAME_TOLERANCE_M
+    same = FakeVehicle(local_frame_offset_ned_m=(0.0, 0.0, 0.0))
+    result, _ = run(tmp_path, mission(), same, name="same")
+    assert result.report["truth_frame_offset_m"] == pytest.approx([0.0, 0.0, 0.0], abs=1e-6)
+    assert not any("local frame" in w for w in result.report["warnings"])
+    shifted = FakeVehicle(local_frame_offset_ned_m=(0.0, 2.5, 0.0))
+    result, _ = run(tmp_path, mission(), shifted, name="shifted")
+    assert not result.aborted
+    assert result.report["truth_frame_offset_m"] == pytest.approx([0.0, 2.5, 0.0], abs=1e-6)
+    assert 2.5 > TRUTH_FRAME_TOLERANCE_M
+    assert any("+2.50 m east" in w and "not the world's" in w for w in result.report["warnings"])
+    nothing = FakeVehicle()   # no TRUE_POS (a real vehicle, windback's own SITL): nothing to say
+    result, _ = run(tmp_path, mission(), nothing, name="nothing")
+    assert result.report["truth_frame_offset_m"] is None
+
+
 def test_oracle_needs_the_simulators_truth(tmp_path):
     real = FakeVehicle(send_true_fd=False)
     result, vehicle = run(tmp_path, mission(**{"return.mode": "oracle"}), real)

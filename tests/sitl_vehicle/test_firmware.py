@@ -282,7 +282,7 @@ def _start_sitl(*args: str) -> tuple[subprocess.Popen, int]:
 def test_sitl_firmware_ardupilot_answers_and_stops_on_sigterm():
     import signal
     proc, port = _start_sitl("--firmware", "ardupilot", "--firmware-url", "udp:127.0.0.1:0", "--truth-url", "none",
-                             "--params", "iris")
+                             "--origin-url", "none", "--params", "iris")
     try:
         ap = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         ap.settimeout(5.0)
