@@ -154,11 +154,12 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
                          gcs_url=f"udpout:127.0.0.1:{free_udp_port()}", spawn_ned_m=(a[0], a[1]),
                          lockstep=options.lockstep, signing_key_file=key_file, link_loss=mission.sitl.link_loss,
                          link_delay_ms=mission.sitl.link_delay_ms, link_jitter_ms=mission.sitl.link_jitter_ms,
-                         vibration=mission.sitl.vibration)
+                         vibration=mission.sitl.vibration, params=mission.sitl.airframe)
         sitl = SitlProcess(cfg, list(options.sitl_command) if options.sitl_command else None)
         radio = (f", radio {cfg.link_delay_ms:g} +- {cfg.link_jitter_ms:g} ms each way, {100 * cfg.link_loss:g} % loss"
                  if cfg.link_loss or cfg.link_delay_ms or cfg.link_jitter_ms else "")
-        say(f"starting sitl: world {cfg.world}, seed {cfg.seed}{', lockstep' if cfg.lockstep else ''}{radio}")
+        say(f"starting sitl: world {cfg.world}, seed {cfg.seed}{', lockstep' if cfg.lockstep else ''}{radio}"
+            f"{', airframe ' + cfg.params if cfg.params else ''}")
         try:
             sitl.start()
         except BaseException:  # a stop signal may arrive just after the child started: stop it too

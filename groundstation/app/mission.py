@@ -104,8 +104,9 @@ class SitlSpec:
     # A real firmware on windback's physics (``sitl --firmware``): "px4" or "ardupilot", started
     # from PX4_SITL_ROOTFS / ARDUPILOT_SITL_BIN; None: windback's own onboard autopilot.
     firmware: str | None = None
-    # The physics' airframe (``sitl --params``): a packaged name or a file; None: "iris" with a
-    # firmware (the airframe both firmwares ship gains for), windback's own vehicle without.
+    # The physics' airframe (``sitl --params``, with a firmware or windback's own autopilot): a
+    # packaged name or a parameter file; None: "iris" with a firmware (the airframe both
+    # firmwares ship gains for), the packaged vehicle without.
     airframe: str | None = None
 
 
@@ -153,6 +154,9 @@ class ControllerSpec:
     # in flight (method.response), control.DEFAULT_ACC_LEAD_S until it is known
     acc_lead_s: float | None = None
     vertical_acc_lead_s: float = control.DEFAULT_VERTICAL_ACC_LEAD_S
+    # lead the horizontal feedback from the vehicle's identified first-order response to the
+    # design's (control.FeedbackLead, method.response.LeadSchedule.feedback_lead); False: never
+    feedback_lead: bool = True
 
 
 @dataclass(frozen=True)

@@ -178,8 +178,10 @@ _CONTROLLER = Record(ControllerSpec, {
     "max_tilt_deg": Number(gt=0.0, lt=90.0),
     "acc_lead_s": Nullable(Number(ge=0.0, lt=MAX_LAG_S)),
     "vertical_acc_lead_s": Number(ge=0.0, lt=MAX_LAG_S),
+    "feedback_lead": _flag,
 }, names={"kp": "kp_1_s2", "kd": "kd_1_s"},
-    allowed=("kp", "kd", "max_tilt_deg", "min_thrust_n", "max_thrust_n", "acc_lead_s", "vertical_acc_lead_s"))
+    allowed=("kp", "kd", "max_tilt_deg", "min_thrust_n", "max_thrust_n", "acc_lead_s", "vertical_acc_lead_s",
+             "feedback_lead"))
 _ESTIMATOR = Record(EstimatorSpec, {
     "force_cutoff_hz": Number(gt=0.0),
     "torque_cutoff_hz": Number(gt=0.0),

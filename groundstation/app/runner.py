@@ -169,7 +169,8 @@ class FlightRunner:
         self.arm_retry_at_ms: int | None = None  # vehicle ms of the next arming attempt (takeoff.tick_arm)
         self.arm_first_refused_ms: int | None = None
         self.touchdown = landing.Touchdown()
-        self.timing = VehicleTiming(TICK_S, DEFAULT_ACC_LEAD_S, mission.controller.acc_lead_s, mission.map.lookahead_s)
+        self.timing = VehicleTiming(TICK_S, DEFAULT_ACC_LEAD_S, mission.controller.acc_lead_s, mission.map.lookahead_s,
+                                    mission.controller.feedback_lead)
         telemetry.on_setpoint_echo = self.timing.uplink.echo
         self._phase = ""  # the reference's phase at the last tick flown
         self.hover = HoverThrustScale(v.mass_kg, estimation.GRAVITY_M_S2) if v.thrust_scale else None
@@ -323,6 +324,17 @@ class FlightRunner:
     def _tick_stream(self, s: TickSample) -> None:
         takeoff.tick_stream(self, s)
 
+    def _set_feedback_lead(self) -> None:
+        """The position loop's lead for the vehicle's identified time constant (control.FeedbackLead)."""
+        lead = self.timing.leads.feedback_lead
+        was = self.controller.feedback_lead
+        if lead == ((was.tau_s, was.tau0_s) if was is not None else None):
+            return
+        self.controller.set_feedback_lead(lead)
+        if lead is not None:
+            self.say(f"feedback lead: the vehicle's {lead[0]:.3f} s first-order response led to {lead[1]:.3f} s "
+                     "(the design's lag after its dead time)")
+
     def _tick_offboard(self, s: TickSample) -> None:
         takeoff.tick_offboard(self, s)
 
@@ -343,12 +355,19 @@ class FlightRunner:
                 # the hover that ended the take-off: the vehicle's thrust against the model's (method.hover)
                 self.sender.thrust_scale = self.hover.finish()
                 self.say(f"thrust scale: {self.hover.reason}")
+            if ref.phase == "outbound" and self.timing.start_outbound():
+                # the vehicle's own lag, from the take-off, for the outbound (method.response)
+                self.say(f"response lag {self.timing.leads.lag_s:.3f} s, {self.timing.leads.source}: acceleration lead "
+                         f"{self.timing.leads.acc_lead_s:.3f} s")
+                ref = self.reference.sample(t, self.timing.leads.acc_lead_s, c.vertical_acc_lead_s)
             if ref.phase == "return" and self.timing.start_return():
                 # the vehicle's own lag, from the take-off, the outbound and the hold, for the
                 # return (method.response); the reference again with it
                 self.say(f"response lag {self.timing.leads.lag_s:.3f} s, {self.timing.leads.source}: acceleration lead "
                          f"{self.timing.leads.acc_lead_s:.3f} s, map look-ahead {self.timing.leads.lookahead_s:.3f} s")
                 ref = self.reference.sample(t, self.timing.leads.acc_lead_s, c.vertical_acc_lead_s)
+            if ref.phase in ("outbound", "return"):
+                self._set_feedback_lead()
             if ref.phase == "return" and self.estimate.observer is not None:
                 obs = self.estimate.observer
                 self.accel_noise = (tuple(float(x) for x in obs.measured_noise_m_s2), obs.noise_floor_m_s2)

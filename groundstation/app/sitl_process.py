@@ -72,6 +72,7 @@ class SitlConfig:
     link_delay_ms: float = 0.0  # sitl --link-delay-ms
     link_jitter_ms: float = 0.0  # sitl --link-jitter-ms
     vibration: bool | None = None  # sitl --vibration / --no-vibration; None: the parameter file's
+    params: str | None = None  # sitl --params: a packaged airframe or a parameter file; None: the packaged vehicle
 
     def args(self) -> list[str]:
         a = ["--world", self.world, "--seed", str(self.seed), "--api-url", self.api_url, "--gcs-url", self.gcs_url,
@@ -85,6 +86,8 @@ class SitlConfig:
                   "--link-jitter-ms", f"{self.link_jitter_ms:g}"]
         if self.vibration is not None:
             a.append("--vibration" if self.vibration else "--no-vibration")
+        if self.params is not None:
+            a += ["--params", self.params]
         return a
 
 

@@ -39,6 +39,7 @@ __all__ = [
     "DEFAULT_MASS_KG",
     "DEFAULT_ACC_LEAD_S",
     "DEFAULT_VERTICAL_ACC_LEAD_S",
+    "FeedbackLead",
     "InnerLoopModel",
     "DEFAULT_INNER_LOOP",
     "loop_margins",
@@ -147,6 +148,49 @@ DEFAULT_ACC_LEAD_S = DEFAULT_INNER_LOOP.horizontal_lag_s
 DEFAULT_VERTICAL_ACC_LEAD_S = DEFAULT_INNER_LOOP.vertical_lag_s
 
 
+class FeedbackLead:
+    """Lead ``(tau s + 1) / (tau0 s + 1)`` on the horizontal feedback acceleration: for a vehicle
+    whose thrust direction follows its command with a first-order time constant ``tau`` slower
+    than the design's ``tau0``, it cancels that pole and puts the design's back, so the position
+    loop meets the lag its gains were designed for (docs/control.md "Feedback lead").
+
+    Written as ``y = x + (tau - tau0) D`` with ``D`` the derivative of ``x`` through a first-order
+    low-pass of ``tau0`` (backward Euler at the tick): a constant input passes unchanged, and the
+    filter starts from its first input without a jump."""
+
+    def __init__(self, tau_s: float, tau0_s: float, tick_s: float = TICK_S):
+        for name, value in (("tau_s", tau_s), ("tau0_s", tau0_s), ("tick_s", tick_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ControlError(f"FeedbackLead(): {name} must be > 0, got {value}")
+        self.tau_s = float(tau_s)
+        self.tau0_s = float(tau0_s)
+        self.tick_s = float(tick_s)
+        self._x: tuple[float, float] | None = None
+        self._d = [0.0, 0.0]
+
+    def retune(self, tau_s: float, tau0_s: float) -> None:
+        """New time constants; the filter's state is kept (its derivative is renormalised to
+        the new low-pass only from the next tick on)."""
+        for name, value in (("tau_s", tau_s), ("tau0_s", tau0_s)):
+            if not (math.isfinite(value) and value > 0.0):
+                raise ControlError(f"FeedbackLead.retune(): {name} must be > 0, got {value}")
+        self.tau_s = float(tau_s)
+        self.tau0_s = float(tau0_s)
+
+    def apply(self, x: Sequence[float]) -> tuple[float, float]:
+        """One tick's north and east feedback acceleration, m/s^2, led."""
+        x0, x1 = float(x[0]), float(x[1])
+        if self._x is None:
+            self._x = (x0, x1)
+        k = 1.0 / (self.tau0_s + self.tick_s)
+        d = self._d
+        d[0] = (self.tau0_s * d[0] + x0 - self._x[0]) * k
+        d[1] = (self.tau0_s * d[1] + x1 - self._x[1]) * k
+        self._x = (x0, x1)
+        g = self.tau_s - self.tau0_s
+        return x0 + g * d[0], x1 + g * d[1]
+
+
 def loop_margins(kp_1_s2: float, kd_1_s: float, inner, omega_min_rad_s: float = 0.05,
                  omega_max_rad_s: float = 500.0) -> tuple[float, float, float]:
     """Crossover (rad/s), phase margin (deg) and peak of the complementary sensitivity of the
@@ -244,8 +288,9 @@ class AttitudeCommand:
 
 class PositionController:
     """Cascaded PD position/velocity control with reference acceleration feed-forward and the
-    disturbance force subtracted (module docstring). Stateless apart from its constants, so
-    switching ``fd_ned_n`` between modes needs no reset.
+    disturbance force subtracted (module docstring). Stateless apart from its constants and
+    the optional feedback lead (``set_feedback_lead``), so switching ``fd_ned_n`` between modes
+    needs no reset.
 
     Parameters
     ----------
@@ -268,6 +313,18 @@ class PositionController:
         self._kp = np.array(gains.kp_1_s2)
         self._kd = np.array(gains.kd_1_s)
         self._tan_tilt = math.tan(math.radians(gains.max_tilt_deg))
+        self.feedback_lead: FeedbackLead | None = None
+
+    def set_feedback_lead(self, lead: tuple[float, float] | None) -> None:
+        """Lead the horizontal feedback from the vehicle's time constant to the design's,
+        ``(tau, tau0)`` s (None: no lead). A lead already running is retuned, not restarted, so
+        the command does not jump."""
+        if lead is None:
+            self.feedback_lead = None
+        elif self.feedback_lead is None:
+            self.feedback_lead = FeedbackLead(*lead)
+        else:
+            self.feedback_lead.retune(*lead)
 
     @property
     def hover_thrust_n(self) -> float:
@@ -288,9 +345,14 @@ class PositionController:
         v = np.asarray(vel_ned_m_s, dtype=float)
         if p.shape != (3,) or v.shape != (3,) or not (np.isfinite(p).all() and np.isfinite(v).all()):
             raise ControlError(f"PositionController.update(): pos/vel must be 3 finite numbers, got {p}, {v}")
-        a_cmd = (np.asarray(ref.acc_ned_m_s2, dtype=float)
-                 + self._kp * (np.asarray(ref.pos_ned_m, dtype=float) - p)
-                 + self._kd * (np.asarray(ref.vel_ned_m_s, dtype=float) - v))
+        pos_fb = self._kp * (np.asarray(ref.pos_ned_m, dtype=float) - p)
+        vel_fb = self._kd * (np.asarray(ref.vel_ned_m_s, dtype=float) - v)
+        if self.feedback_lead is None:
+            a_cmd = np.asarray(ref.acc_ned_m_s2, dtype=float) + pos_fb + vel_fb
+        else:
+            fb = pos_fb + vel_fb
+            fb[0], fb[1] = self.feedback_lead.apply(fb)
+            a_cmd = np.asarray(ref.acc_ned_m_s2, dtype=float) + fb
         T = self.mass_kg * (a_cmd - self.gravity_m_s2 * _E_Z)
         if fd_ned_n is not None:
             fd = np.asarray(fd_ned_n, dtype=float)

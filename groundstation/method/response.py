@@ -86,18 +86,23 @@ ADOPT_MARGIN_S = 0.02
 """An identified lag replaces the design value only when it differs from it by more than this, s:
 one control tick, the fit's resolution (tests/groundstation/test_response.py holds it to 12 ms on
 known systems; on windback's own vehicle, designed at 0.11 s, it reads 0.114-0.118 s)."""
+FEEDBACK_LEAD_MIN_TAU_TICKS = 2
+"""The feedback lead's restored time constant is at least this many control ticks: a faster
+first-order pole is not represented at 50 Hz (control.FeedbackLead's backward-Euler step)."""
 MIN_FIT = 0.3
 """Smallest share of the filtered response's tick-to-tick change the model must explain (R^2)."""
 
 
 @dataclass(frozen=True)
 class LagFit:
-    """One identification: the lag ``lag_s`` (s), the share of the response's variance the
-    delayed command explains ``r2``, and the ticks used."""
+    """One identification: the lag ``lag_s`` (s: the dead time, half a tick of setpoint hold
+    included, plus the first-order time constant ``tau_s``), the share of the response's
+    variance the delayed command explains ``r2``, and the ticks used."""
 
     lag_s: float
     r2: float
     samples: int
+    tau_s: float | None = None    # the first-order part: lag_s = dead time + tau_s
 
 
 class ResponseLagEstimator:
@@ -157,7 +162,7 @@ class ResponseLagEstimator:
         lag_s = dt * (d + 0.5) + tau_s
         if lag_s > MAX_LAG_S:
             return None
-        return LagFit(float(lag_s), float(r2), n)
+        return LagFit(float(lag_s), float(r2), n, float(tau_s))
 
 
 def horizontal_thrust_dir(q_wxyz: Sequence[float]) -> tuple[float, float]:
@@ -179,11 +184,13 @@ class LeadSchedule:
     windback's own vehicle, control.DEFAULT_ACC_LEAD_S)."""
 
     def __init__(self, tick_s: float, default_s: float, acc_lead_s: float | None = None,
-                 lookahead_s: float | None = None):
+                 lookahead_s: float | None = None, feedback_lead: bool = False):
         self.estimator = ResponseLagEstimator(tick_s)
+        self.tick_s = float(tick_s)
         self.default_s = float(default_s)
         self.mission_acc_lead_s = acc_lead_s
         self.mission_lookahead_s = lookahead_s
+        self.feedback_lead_enabled = bool(feedback_lead)
         self.fit: LagFit | None = None
 
     def add(self, commanded_q_wxyz: Sequence[float], measured_q_wxyz: Sequence[float]) -> None:
@@ -223,11 +230,40 @@ class LeadSchedule:
     def lookahead_s(self) -> float:
         return self.mission_lookahead_s if self.mission_lookahead_s is not None else self.lag_s
 
+    @property
+    def feedback_lead(self) -> tuple[float, float] | None:
+        """``(tau, tau0)`` of the position loop's lead (control.FeedbackLead), or None: where the
+        identified lag is adopted, the lead cancels the fit's first-order time constant ``tau``
+        and puts back the one that gives the design's lag after the fit's dead time, ``tau0 =
+        default_s - dead`` (at least FEEDBACK_LEAD_MIN_TAU_TICKS ticks); none where that is no
+        faster than ``tau``, or the mission turned the lead off."""
+        if not (self.feedback_lead_enabled and self.adopted) or self.fit.tau_s is None:
+            return None
+        dead = self.fit.lag_s - self.fit.tau_s
+        tau0 = max(self.default_s - dead, FEEDBACK_LEAD_MIN_TAU_TICKS * self.tick_s)
+        return (self.fit.tau_s, tau0) if self.fit.tau_s > tau0 else None
+
+    @property
+    def feedback_lead_source(self) -> str:
+        lead = self.feedback_lead
+        if lead is not None:
+            return (f"identified first-order part {lead[0]:.3f} s of the {self.fit.lag_s:.3f} s lag, led to "
+                    f"{lead[1]:.3f} s")
+        if not self.feedback_lead_enabled:
+            return "none: off in the mission"
+        if self.fit is None:
+            return "none: lag not identified"
+        return "none: the design lag" if not self.adopted else "none: the first-order part is no slower than the design's"
+
     def as_dict(self) -> dict:
         """For report.json: the identified lag and what each lead came from."""
+        lead = self.feedback_lead
         return {"identified_lag_s": None if self.fit is None else float(self.fit.lag_s),
+                "identified_tau_s": None if self.fit is None or self.fit.tau_s is None else float(self.fit.tau_s),
                 "fit_r2": None if self.fit is None else float(self.fit.r2),
                 "fit_ticks": None if self.fit is None else int(self.fit.samples),
+                "feedback_lead_tau_s": None if lead is None else [float(lead[0]), float(lead[1])],
+                "feedback_lead_source": self.feedback_lead_source,
                 "acc_lead_s": float(self.acc_lead_s),
                 "acc_lead_source": "mission" if self.mission_acc_lead_s is not None else self.source,
                 "lookahead_s": float(self.lookahead_s),
@@ -293,10 +329,14 @@ class VehicleTiming:
     the uplink's delay (the thrust model's), with the values in use when the return began."""
 
     def __init__(self, tick_s: float, default_lag_s: float, acc_lead_s: float | None = None,
-                 lookahead_s: float | None = None):
-        self.leads = LeadSchedule(tick_s, default_lag_s, acc_lead_s, lookahead_s)
+                 lookahead_s: float | None = None, feedback_lead: bool = False):
+        self.leads = LeadSchedule(tick_s, default_lag_s, acc_lead_s, lookahead_s, feedback_lead)
         self.uplink = UplinkDelay(int(round(tick_s * 1000.0)))
         self._uplink_at_return: tuple[float | None, int] = (None, 0)
+
+    def start_outbound(self) -> bool:
+        """Fit the lag on the take-off for the outbound; True when the identified lag is adopted."""
+        return self.leads.refit() is not None and self.leads.adopted
 
     def start_return(self) -> bool:
         """Refit the lag for the return; True when the identified lag is adopted."""

@@ -180,3 +180,41 @@ def test_closed_loop_hover_settles_with_a_simulated_inner_loop():
         if k == 1500:
             assert abs(p[0]) < 0.01
     assert worst > -0.15 * 0.2
+
+
+def test_feedback_lead_turns_a_slow_first_order_response_into_the_design_one():
+    """Lead (tau s + 1)/(tau0 s + 1) then a first-order lag tau (exact, on a 1 ms grid, the
+    command held over each tick) against the lag tau0 alone: the same step response."""
+    from groundstation.method.control import TICK_S, FeedbackLead
+    tau, tau0, fine = 0.2, 0.05, 0.001
+
+    def respond(time_constant, commands):
+        y, out = 0.0, []
+        for u in commands:
+            for _ in range(int(round(TICK_S / fine))):
+                y += (u - y) * (1.0 - math.exp(-fine / time_constant))
+            out.append(y)
+        return np.array(out)
+
+    step = [0.0] * 5 + [1.0] * 60
+    lead = FeedbackLead(tau, tau0)
+    led = [lead.apply((u, -u))[0] for u in step]
+    assert led[:5] == [0.0] * 5 and led[-1] == pytest.approx(1.0, abs=1e-6)   # DC gain 1, no start jump
+    with_lead = respond(tau, led)
+    design = respond(tau0, step)
+    slow = respond(tau, step)
+    assert np.max(np.abs(with_lead - design)) < 0.1 < np.max(np.abs(slow - design))
+    # half-way up in about tau0, not tau
+    assert np.argmax(with_lead > 0.5) - 5 <= round(2 * tau0 / TICK_S)
+
+
+def test_feedback_lead_gives_a_slow_vehicle_the_design_margins():
+    """The default gains over PX4's identified thrust-direction response (0.07 s dead time,
+    0.21 s first order, docs/control.md "Feedback lead") break the design rule (phase margin
+    >= 45 deg, peak <= 1.3); led to 0.04 s they keep it."""
+    from groundstation.method.control import DEFAULT_KD_1_S, DEFAULT_KP_1_S2, loop_margins
+    kp, kd, dead, tau, tau0 = DEFAULT_KP_1_S2[0], DEFAULT_KD_1_S[0], 0.07, 0.21, 0.04
+    _, pm, peak = loop_margins(kp, kd, lambda s: np.exp(-dead * s) / (tau * s + 1))
+    assert pm < 30.0 and peak > 2.0
+    _, pm, peak = loop_margins(kp, kd, lambda s: np.exp(-dead * s) / (tau * s + 1) * (tau * s + 1) / (tau0 * s + 1))
+    assert pm >= 45.0 and peak <= 1.3

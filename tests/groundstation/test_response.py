@@ -134,3 +134,43 @@ def test_the_written_out_butterworth_is_scipys():
         assert biquad(b, a, x) == pytest.approx(lfilter(bs, as_, x, axis=0), rel=1e-9, abs=1e-12)
     with pytest.raises(ValueError, match="Nyquist"):
         butter2_lowpass(25.0, 0.02)
+
+
+@pytest.mark.parametrize("tau_s,dead_s", [(0.2, 0.0), (0.1, 0.04), (0.3, 0.02)])
+def test_the_fit_splits_the_lag_into_dead_time_and_first_order_part(tau_s, dead_s):
+    # lag = dead time + half a tick of hold + tau: the first-order part on its own
+    fit = simulate(tau_s, dead_s).fit()
+    assert fit.tau_s == pytest.approx(tau_s, abs=0.015)
+    assert fit.lag_s - fit.tau_s == pytest.approx(dead_s + TICK_S / 2, abs=0.015)
+
+
+def test_the_feedback_lead_restores_the_design_lag_after_the_vehicles_dead_time():
+    leads = LeadSchedule(TICK_S, default_s=0.11, feedback_lead=True)
+    assert leads.feedback_lead is None and "not identified" in leads.feedback_lead_source
+    leads.estimator = simulate(0.2, 0.04)          # lag 0.25 s: 0.05 s dead, 0.2 s first order
+    leads.refit()
+    tau, tau0 = leads.feedback_lead
+    assert tau == pytest.approx(0.2, abs=0.015)
+    assert tau0 == pytest.approx(0.11 - 0.05, abs=0.015)   # the design's 0.11 s after 0.05 s dead
+    assert leads.as_dict()["feedback_lead_tau_s"] == [tau, tau0]
+    off = LeadSchedule(TICK_S, default_s=0.11, feedback_lead=False)
+    off.estimator = leads.estimator
+    off.refit()
+    assert off.adopted and off.feedback_lead is None and "off in the mission" in off.feedback_lead_source
+    # a long dead time (a slow link) leaves little to restore: tau0 is held at two ticks
+    slow_link = LeadSchedule(TICK_S, default_s=0.11, feedback_lead=True)
+    slow_link.estimator = simulate(0.1, 0.14)
+    slow_link.refit()
+    assert slow_link.feedback_lead == pytest.approx((0.1, 2 * TICK_S), abs=0.015)
+
+
+def test_no_feedback_lead_for_the_design_vehicle_or_a_fast_one():
+    design = LeadSchedule(TICK_S, default_s=0.11, feedback_lead=True)
+    design.estimator = simulate(0.05, 0.05)        # lag 0.11 s: the design's
+    design.refit()
+    assert not design.adopted and design.feedback_lead is None
+    fast = LeadSchedule(TICK_S, default_s=0.11, feedback_lead=True)
+    fast.estimator = simulate(0.02, 0.16)          # slower overall (0.19 s), but all dead time
+    fast.refit()
+    assert fast.adopted and fast.feedback_lead is None
+    assert "no slower than the design" in fast.feedback_lead_source

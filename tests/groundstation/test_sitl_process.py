@@ -196,3 +196,9 @@ def test_the_radio_and_vibration_reach_the_sitl_only_when_set():
     cfg = dataclasses.replace(CONFIG, link_loss=0.1, link_delay_ms=20.0, link_jitter_ms=10.0, vibration=False)
     assert cfg.args()[-7:] == ["--link-loss", "0.1", "--link-delay-ms", "20", "--link-jitter-ms", "10",
                                "--no-vibration"]
+
+
+def test_an_airframe_is_passed_on_as_params():
+    cfg = SitlConfig("still", 0, "udpout:127.0.0.1:1", "none", (0.0, 0.0), params="airframes/slow.yaml")
+    assert cfg.args()[-2:] == ["--params", "airframes/slow.yaml"]
+    assert "--params" not in CONFIG.args()

@@ -259,3 +259,24 @@ def test_a_killed_gcs_leaves_no_sitl_running(tmp_path):
             proc.kill()
     text = log.read_text()
     assert f"parent process {proc.pid} exited: stopping" in text and "sitl stopped" in text, text
+
+
+def test_a_slower_airframe_is_flown_identified_and_led(tmp_path):
+    """sitl.airframe reaches windback's own SITL too: with a 40 ms motor (twice the packaged
+    one) the identified response lag is that vehicle's, about 0.21 s against the packaged 0.11 s
+    (docs/control.md "The vehicle's response lag"), and the position loop leads the slower
+    response back to the design's (docs/control.md "Feedback lead")."""
+    params = tmp_path / "motor40.yaml"
+    params.write_text("motor_time_constant_s:\n  value: 0.04\n  unit: s\n  source: test\n")
+    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
+    m["name"] = "short_jet_motor40"
+    m["sitl"]["airframe"] = str(params)
+    path = tmp_path / "motor40_mission.yaml"
+    path.write_text(yaml.safe_dump(m))
+    proc, out = fly(tmp_path, path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    lag = report(out)["response_lag"]
+    assert lag["identified_lag_s"] > 0.17, lag
+    tau, tau0 = lag["feedback_lead_tau_s"]
+    assert tau > tau0 and "identified" in lag["feedback_lead_source"]
+    assert "airframe" in proc.stdout and "motor40.yaml" in proc.stdout   # (the line may wrap)
