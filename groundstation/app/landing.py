@@ -80,9 +80,13 @@ def landing_ref(r: "FlightRunner", t: float) -> ReferenceSample:
     return ReferenceSample(t, "land", end.pos_ned_m, end.vel_ned_m_s, end.acc_ned_m_s2, end.yaw_rad)
 
 
-def _resting_s(td: Touchdown, s: TickSample, vel_ned_m_s) -> float:
-    """Vehicle seconds the vehicle has gone without descending (|v_down| < RESTING_SPEED_M_S)."""
-    if abs(float(vel_ned_m_s[2])) >= RESTING_SPEED_M_S:
+def _resting_s(td: Touchdown, s: TickSample, vel_ned_m_s, at_zero_thrust: bool = False) -> float:
+    """Vehicle seconds the vehicle has gone without descending (|v_down| < RESTING_SPEED_M_S).
+    ``at_zero_thrust``: without descending (v_down < RESTING_SPEED_M_S), a climb included: a
+    vehicle whose motors give no thrust cannot climb, so an estimate that says it does is wrong
+    (ArduPilot's EKF3 on windback's physics climbs by 1-2 m after touchdown) and the ground holds it."""
+    v_down = float(vel_ned_m_s[2])
+    if (v_down if at_zero_thrust else abs(v_down)) >= RESTING_SPEED_M_S:
         td.resting_since_ms = None
         return 0.0
     if td.resting_since_ms is None:
@@ -114,7 +118,7 @@ def tick_touchdown(r: "FlightRunner", s: TickSample) -> None:
     since_ramp_s = (s.time_ms - td.ramp_start_ms) / 1000.0
     ramp = max(0.0, 1.0 - since_ramp_s / TOUCHDOWN_RAMP_S)
     # resting counts from the ramp's end: a vehicle at zero thrust that does not fall
-    resting_s = _resting_s(td, s, vel) if ramp == 0.0 else 0.0
+    resting_s = _resting_s(td, s, vel, at_zero_thrust=True) if ramp == 0.0 else 0.0
     if ramp > 0.0:
         td.resting_since_ms = None
     vehicle = r.session.vehicle

@@ -524,6 +524,27 @@ def test_a_vehicle_that_is_not_resting_is_not_disarmed(tmp_path):
     assert not any("with force" in w for w in result.report["warnings"])
 
 
+def test_an_estimate_that_climbs_at_zero_thrust_is_a_vehicle_on_the_ground(tmp_path):
+    # ArduPilot's EKF3 on windback's physics after touchdown: its height estimate climbs at
+    # 1 m/s (velocity and position agreeing) while the vehicle sits on the ground at zero thrust,
+    # where no vehicle can climb. Not descending, a climb included, is resting: disarmed with
+    # force, not aborted.
+    end_s = 16.0
+
+    def height(t_s):
+        return 0.0 if t_s < end_s + 0.5 else -1.0 * (t_s - end_s - 0.5)
+
+    def climbing(t_s):
+        return (0.0, 0.0, -1.0 if t_s >= end_s + 0.5 else 0.0)
+
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), height_error=height, land_detector=False,
+                          velocity_error=climbing)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
+    assert not result.aborted, result.abort_reason
+    assert not vehicle.armed
+    assert any("disarmed with force" in w for w in result.report["warnings"])
+
+
 def test_the_hover_at_a_measures_the_vehicles_thrust_scale_and_applies_it(tmp_path, flown):
     # the fake's motors are 10 % stronger than the mission says: it hovers on 1/1.1 of the model's
     # thrust, and the flight scales every thrust by that from the outbound on
