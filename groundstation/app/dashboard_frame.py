@@ -329,6 +329,8 @@ class DashboardFrame:
         lines.append(_COLUMN_HEAD)
         lines += _tracking_lines(status)
         lines += _force_lines(status)
+        for i, text in enumerate(status.response or ()):
+            lines.append([_label("response" if i == 0 else ""), (text, None)])
         lines += _link_lines(status.link, inner_w)
         lines += _message_lines(status)
         return lines

@@ -325,8 +325,14 @@ class FlightRunner:
         takeoff.tick_stream(self, s)
 
     def _set_feedback_lead(self) -> None:
-        """The position loop's lead for the vehicle's identified time constant (control.FeedbackLead)."""
+        """The position loop's lead for the vehicle's identified time constant (control.FeedbackLead),
+        and the dashboard's line on the vehicle's response."""
         lead = self.timing.leads.feedback_lead
+        leads = self.timing.leads
+        self.publisher.response = (
+            f"lag {leads.lag_s:.3f} s ({'identified' if leads.adopted else 'the design value'})",
+            f"leads: acc {leads.acc_lead_s:.3f} s, look-ahead {leads.lookahead_s:.3f} s, feedback "
+            + (f"{lead[0]:.3f}→{lead[1]:.3f} s" if lead is not None else "none"))
         was = self.controller.feedback_lead
         if lead == ((was.tau_s, was.tau0_s) if was is not None else None):
             return

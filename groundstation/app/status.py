@@ -65,6 +65,7 @@ class FlightStatus:
     height_m: float | None = None  # above the ground the vehicle started from, m
     abort_t_s: float | None = None  # vehicle time of the abort (the abort landing's start)
     abort_height_m: float | None = None  # height at the abort, m
+    response: tuple[str, ...] | None = None  # the vehicle's response lag and the leads it sets, a line each
 
     def phase_window(self, phase: str) -> tuple[float, float] | None:
         """Start and end time (s, vehicle time) of ``phase``, or None if not planned."""

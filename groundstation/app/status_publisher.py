@@ -65,6 +65,7 @@ class StatusPublisher:
         self.status: FlightStatus | None = None
         self.phase_times_s: dict = {}
         self.mission_duration_s = 0.0
+        self.response: tuple[str, ...] | None = None  # set by the flight when it identifies the vehicle's lag
         self._rates = MessageRates(session)
         self._link_health = LinkHealth()
         self._statustexts: tuple[str, ...] = ()
@@ -134,7 +135,8 @@ class StatusPublisher:
             tilt_deg=math.degrees(tilt_from_quat(s.q_wxyz)), map_samples=map_samples,
             link=self._link(s.time_ms / 1000.0), warnings=tuple(warnings), statustexts=self._statustexts,
             abort_reason=abort_reason, max_tracking_error_m=limit, run_dir=self.run_dir, height_m=height_m,
-            abort_t_s=self._abort[0] if self._abort else None, abort_height_m=self._abort[1] if self._abort else None)
+            abort_t_s=self._abort[0] if self._abort else None, abort_height_m=self._abort[1] if self._abort else None,
+            response=self.response)
         self.display.update(self.status)
 
     def final(self, aborted: bool, abort_reason: str | None, warnings: Sequence[str],

@@ -81,3 +81,10 @@ def test_after_an_abort_the_mission_bar_stops_and_the_landing_has_its_own():
     assert "40%  aborted at t 20.0 s" in out
     assert "landing" in out and "60%  height 0.40 of 1.00 m" in out and "…" not in out
     assert "left of" not in out  # no bar pretends the mission goes on
+
+
+def test_the_vehicles_response_and_its_leads_are_shown_once_identified():
+    said = ("lag 0.317 s (identified)", "leads: acc 0.317 s, look-ahead 0.317 s, feedback 0.249→0.040 s")
+    out = text(dashboard_frame.render(snapshot(response=said)))
+    assert "response" in out and "lag 0.317 s (identified)" in out and "feedback 0.249→0.040 s" in out
+    assert "look-ahead 0.317" not in text(dashboard_frame.render(snapshot()))
