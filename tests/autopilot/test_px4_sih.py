@@ -9,8 +9,9 @@ What holds today, and is asserted: the flight starts (offboard, armed, climbs to
 altitude, begins the outbound), the run directory is complete, with the abort reason when safety
 aborted it, the vehicle ends disarmed, and the response lag is identified. What does not hold
 today is the issue's tracking target (outbound RMSE <= 3 cm, return <= 5 cm): the flights complete
-(5 of 5 at commit 16c7ad8) with 3.5-4.1 cm outbound and 5.1-7.3 cm back; that assertion is an
-xfail with the figure measured (docs/autopilot.md "Real autopilots" has the table of 5 tries).
+(5 of 5 at commit 16c7ad8) with 3.5-4.1 cm outbound and 5.1-7.3 cm back, and with the feedback
+lead 3.1-3.7 cm and 4.7-6.1 cm (at d3775fe); that assertion is an xfail with the figure measured
+(docs/autopilot.md "Real autopilots" has the tables of 5 tries).
 """
 
 from __future__ import annotations
