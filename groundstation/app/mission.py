@@ -184,9 +184,10 @@ class MapSpec:
     # dmap.DEFAULT_LOOKAHEAD_S
     lookahead_s: float | None = None
     vertical_lookahead_s: float = dmap.DEFAULT_VERTICAL_LOOKAHEAD_S
-    # how the feed-forward meets the response lag: "shift" (the record one lag ahead) or
-    # "invert" (its first-order inverse, f + tau df/dt); dmap.MapFeedForward
-    lag_compensation: str = "shift"
+    # how the feed-forward meets the response lag: "shift" (the record one lag ahead), "invert"
+    # (its first-order inverse, f + tau df/dt; dmap.MapFeedForward), or "auto": invert where the
+    # vehicle's lag was identified and adopted (a vehicle slower than the design), else shift
+    lag_compensation: str = "auto"
 
 
 @dataclass(frozen=True)

@@ -197,7 +197,7 @@ _MAP = Record(MapSpec, {
     "max_distance_m": Number(gt=0.0),
     "lookahead_s": Nullable(Number(ge=0.0, le=MAX_LOOKAHEAD_S)),
     "vertical_lookahead_s": Number(ge=0.0, le=MAX_LOOKAHEAD_S),
-    "lag_compensation": Choice(LAG_COMPENSATIONS),
+    "lag_compensation": Choice(("auto",) + LAG_COMPENSATIONS),
 })
 _SAFETY = Record(SafetySpec, {
     "geofence_min_ned_m": _POINT,

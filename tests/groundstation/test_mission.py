@@ -225,9 +225,9 @@ def test_the_command_line_radio_is_checked_like_the_missions():
         m.with_link(jitter_ms=3)
 
 
-def test_map_lag_compensation_is_shift_or_invert():
-    assert mission_from_dict(GOOD, "good.yaml").map.lag_compensation == "shift"
+def test_map_lag_compensation_is_auto_shift_or_invert():
+    assert mission_from_dict(GOOD, "good.yaml").map.lag_compensation == "auto"
     m = mission_from_dict({**GOOD, "map": {"lag_compensation": "invert"}}, "m.yaml")
     assert m.map.lag_compensation == "invert"
-    with pytest.raises(MissionError, match=r"m.yaml: map.lag_compensation: must be one of shift, invert, got 'predict'"):
+    with pytest.raises(MissionError, match=r"m.yaml: map.lag_compensation: must be one of auto, shift, invert, got 'predict'"):
         mission_from_dict({**GOOD, "map": {"lag_compensation": "predict"}}, "m.yaml")

@@ -92,6 +92,14 @@ def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
     assert not any("MCOEF" in w for w in r["warnings"])
 
 
+def test_the_design_vehicle_keeps_the_design_leads(jet_map):
+    """windback's own vehicle is the design: its lag is not adopted, no feedback lead, the record
+    shifted by the design look-ahead ("auto" lag compensation)."""
+    lag = report(jet_map[1])["response_lag"]
+    assert lag["acc_lead_s"] == lag["lookahead_s"] == 0.11
+    assert lag["feedback_lead_tau_s"] is None and lag["lag_compensation"] == "shift"
+
+
 def test_report_return_rmse_equals_the_log(jet_map):
     _, out = jet_map
     rs = rows(out)
@@ -279,4 +287,5 @@ def test_a_slower_airframe_is_flown_identified_and_led(tmp_path):
     assert lag["identified_lag_s"] > 0.17, lag
     tau, tau0 = lag["feedback_lead_tau_s"]
     assert tau > tau0 and "identified" in lag["feedback_lead_source"]
+    assert lag["lag_compensation"] == "invert"   # "auto": the identified, adopted lag is inverted
     assert "airframe" in proc.stdout and "motor40.yaml" in proc.stdout   # (the line may wrap)
