@@ -35,13 +35,17 @@ far outside :data:`AGREEMENT` after that, and the take-off must not be flown on 
 for longer (with 20 windows the verdict came 10 s into a 12 s take-off)."""
 MIN_SPEED_RMS_M_S = 0.02
 """Below this rms of the mean velocity the vehicle has not moved enough to tell."""
-MAX_DISAGREEMENT_M_S = 0.03
+MAX_DISAGREEMENT_M_S = 0.01
 """Largest rms of (the position's change per window minus the velocity's integral over it) / the
 window, m/s, that counts as agreement. A velocity off by dv moves a PD-controlled vehicle by
-(kd / kp) dv at rest, 1 s x dv with the default gains (kp = kd = 4): 0.03 m/s is 3 cm, the
-tracking asked of the real autopilots. Measured: windback's SITL 0.001 m/s (0.005 with vibration),
-ArduPilot SITL 0.018, PX4 SIH 0.06-0.07 after 6 windows and 0.15-0.23 over a flight, whose
-velocity wanders against its position even where the slope is 0.9."""
+(kd / kp) dv at rest, 1 s x dv with the default gains (kp = kd = 4): 0.01 m/s is 1 cm, a third
+of the outbound tracking asked of the real autopilots. Measured over whole flights: windback's
+SITL 0.001 m/s (0.004-0.005 with vibration), PX4 firmware on windback's physics (its EKF2 on
+the motion-capture pose) 0.006-0.007, ArduPilot SITL 0.017-0.018, ArduPilot firmware on
+windback's physics 0.021-0.032 (its EKF3 on GNSS), PX4 SIH 0.06-0.07 after 6 windows and
+0.15-0.23 over a flight, whose velocity wanders against its position even where the slope is
+0.9. At 0.03 (the first value) ArduPilot SITL's velocity was kept and its outbound sat 2.6 cm
+off; on the position's derivative it tracks to 0.5 cm (docs/autopilot.md)."""
 DERIVATIVE_CUTOFF_HZ = 3.0
 """Cut-off of the position's derivative, Hz: above the position loop's 0.3 Hz, below the 10 Hz
 where a millimetre of position noise becomes centimetres per second."""

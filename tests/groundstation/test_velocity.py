@@ -93,3 +93,19 @@ def test_a_check_needs_real_axes():
         VelocityCheck((3,))
     with pytest.raises(ValueError, match="axes"):
         VelocityCheck(())
+
+
+@pytest.mark.parametrize("wander_m_s, kept", [(0.004, True), (0.02, False)])
+def test_a_gnss_estimators_centimetre_per_second_wander_is_refused_a_mocap_ones_is_not(wander_m_s, kept):
+    """An offset drifting slowly against the position (0.07 Hz) of rms ``wander``: 0.004 m/s
+    (windback's SITL with vibration, PX4's EKF2 on motion capture) is kept; 0.02 m/s (ArduPilot's
+    EKF3 on GNSS) would hold a PD-controlled vehicle 2 cm off and is refused."""
+    check = VelocityCheck()
+    for k in range(1000):
+        t = 0.02 * k
+        w = 2 * math.pi * 0.2
+        e = 0.3 / w * math.sin(w * t)
+        v = 0.3 * math.cos(w * t) + wander_m_s * math.sqrt(2.0) * math.sin(2 * math.pi * 0.07 * t)
+        check.add(20 * k, (0.0, e, -1.0), (0.0, v, 0.0))
+    assert check.disagreement() == pytest.approx(wander_m_s, rel=0.3)
+    assert check.agrees() is kept
