@@ -74,7 +74,7 @@ class FirmwareConfig:
         if self.firmware == "px4" and self.instance:
             a += ["--firmware-url", f"tcp:127.0.0.1:{PX4_SIMULATOR_PORT + self.instance}",
                   "--truth-sysid", str(1 + self.instance)]
-        if self.firmware == "ardupilot":   # the home arducopter is given (ardupilot_home_arg)
+        if self.firmware == "ardupilot":   # the home arducopter is given too (FirmwareRig._firmware_command)
             a.append(f"--home={ARDUPILOT_HOME}")
         if self.vibration is not None:
             a.append("--vibration" if self.vibration else "--no-vibration")

@@ -330,7 +330,7 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
         "map": {"lookup": mission.map.lookup, "k": mission.map.k, "max_distance_m": mission.map.max_distance_m,
                 "lookahead_s": (facts.response_lag or {}).get("lookahead_s", mission.map.lookahead_s),
                 "vertical_lookahead_s": mission.map.vertical_lookahead_s,
-                "lag_compensation": mission.map.lag_compensation,
+                "lag_compensation": (facts.response_lag or {}).get("lag_compensation", mission.map.lag_compensation),
                 "samples": facts.map_samples, "trips": facts.trips},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,

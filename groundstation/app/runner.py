@@ -324,22 +324,11 @@ class FlightRunner:
     def _tick_stream(self, s: TickSample) -> None:
         takeoff.tick_stream(self, s)
 
-    def lag_compensation(self) -> str:
-        """The map's lag compensation for this return (mission ``map.lag_compensation``): "auto"
-        inverts the record's first-order response where the vehicle's lag was identified and
-        adopted and the mission left the look-ahead to it, and shifts it by the design lag
-        otherwise (docs/control.md "Lag compensation: shift or invert")."""
-        mode = self.mission.map.lag_compensation
-        if mode != "auto":
-            return mode
-        leads = self.timing.leads
-        return "invert" if leads.adopted and leads.mission_lookahead_s is None else "shift"
-
     def _set_feedback_lead(self) -> None:
         """The position loop's lead for the vehicle's identified time constant (control.FeedbackLead),
         and the dashboard's line on the vehicle's response."""
-        lead = self.timing.leads.feedback_lead
         leads = self.timing.leads
+        lead = leads.feedback_lead
         self.publisher.response = (
             f"lag {leads.lag_s:.3f} s ({'identified' if leads.adopted else 'the design value'})",
             f"leads: acc {leads.acc_lead_s:.3f} s, look-ahead {leads.lookahead_s:.3f} s, feedback "
@@ -406,7 +395,7 @@ class FlightRunner:
             self.return_mode = start_return_mode(m.return_leg.mode, ReturnContext(
                 dmap=self.files.dmap, reference=self.reference,
                 map=MapOptions(mp.lookup, mp.k, mp.max_distance_m, self.timing.leads.lookahead_s, mp.vertical_lookahead_s,
-                               self.lag_compensation()),
+                               self.timing.leads.lag_compensation(mp.lag_compensation)),
                 residual_cutoff_hz=m.estimator.residual_cutoff_hz, tick_s=TICK_S, mass_kg=m.vehicle.mass_kg,
                 rotor_drag_1_s=m.vehicle.rotor_drag_1_s or 0.0, fd_est_ned_n=fd_est, observer=self.estimate.observer))
         try:
@@ -558,7 +547,8 @@ class FlightRunner:
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
                                   response_lag=dict(self.timing.as_dict(), **self._velocity_facts(),
-                                                    lag_compensation=self.lag_compensation()),
+                                                    lag_compensation=self.timing.leads.lag_compensation(
+                                                        self.mission.map.lag_compensation)),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
                                   thrust_scale=self.hover.as_dict() if self.hover is not None else None,
                                   trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m)

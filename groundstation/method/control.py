@@ -159,12 +159,10 @@ class FeedbackLead:
     filter starts from its first input without a jump."""
 
     def __init__(self, tau_s: float, tau0_s: float, tick_s: float = TICK_S):
-        for name, value in (("tau_s", tau_s), ("tau0_s", tau0_s), ("tick_s", tick_s)):
-            if not (math.isfinite(value) and value > 0.0):
-                raise ControlError(f"FeedbackLead(): {name} must be > 0, got {value}")
-        self.tau_s = float(tau_s)
-        self.tau0_s = float(tau0_s)
+        if not (math.isfinite(tick_s) and tick_s > 0.0):
+            raise ControlError(f"FeedbackLead(): tick_s must be > 0, got {tick_s}")
         self.tick_s = float(tick_s)
+        self.retune(tau_s, tau0_s)
         self._x: tuple[float, float] | None = None
         self._d = [0.0, 0.0]
 
@@ -173,7 +171,7 @@ class FeedbackLead:
         the new low-pass only from the next tick on)."""
         for name, value in (("tau_s", tau_s), ("tau0_s", tau0_s)):
             if not (math.isfinite(value) and value > 0.0):
-                raise ControlError(f"FeedbackLead.retune(): {name} must be > 0, got {value}")
+                raise ControlError(f"FeedbackLead: {name} must be > 0, got {value}")
         self.tau_s = float(tau_s)
         self.tau0_s = float(tau0_s)
 

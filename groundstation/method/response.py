@@ -102,7 +102,7 @@ class LagFit:
     lag_s: float
     r2: float
     samples: int
-    tau_s: float | None = None    # the first-order part: lag_s = dead time + tau_s
+    tau_s: float    # the first-order part: lag_s = dead time + tau_s
 
 
 class ResponseLagEstimator:
@@ -237,7 +237,7 @@ class LeadSchedule:
         and puts back the one that gives the design's lag after the fit's dead time, ``tau0 =
         default_s - dead`` (at least FEEDBACK_LEAD_MIN_TAU_TICKS ticks); none where that is no
         faster than ``tau``, or the mission turned the lead off."""
-        if not (self.feedback_lead_enabled and self.adopted) or self.fit.tau_s is None:
+        if not (self.feedback_lead_enabled and self.adopted):
             return None
         dead = self.fit.lag_s - self.fit.tau_s
         tau0 = max(self.default_s - dead, FEEDBACK_LEAD_MIN_TAU_TICKS * self.tick_s)
@@ -255,11 +255,20 @@ class LeadSchedule:
             return "none: lag not identified"
         return "none: the design lag" if not self.adopted else "none: the first-order part is no slower than the design's"
 
+    def lag_compensation(self, mode: str) -> str:
+        """The map's lag compensation for mission ``map.lag_compensation`` ``mode``: "auto" is
+        "invert" where the identified lag is adopted and the mission left the look-ahead to it
+        (the record's first-order response inverted), else "shift" (docs/control.md "Lag
+        compensation: shift or invert"); "shift" and "invert" are themselves."""
+        if mode != "auto":
+            return mode
+        return "invert" if self.adopted and self.mission_lookahead_s is None else "shift"
+
     def as_dict(self) -> dict:
         """For report.json: the identified lag and what each lead came from."""
         lead = self.feedback_lead
         return {"identified_lag_s": None if self.fit is None else float(self.fit.lag_s),
-                "identified_tau_s": None if self.fit is None or self.fit.tau_s is None else float(self.fit.tau_s),
+                "identified_tau_s": None if self.fit is None else float(self.fit.tau_s),
                 "fit_r2": None if self.fit is None else float(self.fit.r2),
                 "fit_ticks": None if self.fit is None else int(self.fit.samples),
                 "feedback_lead_tau_s": None if lead is None else [float(lead[0]), float(lead[1])],

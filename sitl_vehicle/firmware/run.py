@@ -19,34 +19,31 @@ EXIT_BAD_INPUT = 2
 EXIT_FIRMWARE_LINK = 3
 
 
-def parse_firmware_url(firmware: str, text: str) -> tuple[str, int]:
-    """``tcp:HOST:PORT`` (px4) or ``udp:HOST:PORT`` (ardupilot) to (host, port)."""
-    want = "tcp" if firmware == "px4" else "udp"
+def _host_port(option: str, text: str, scheme: str, expected: str, lowest_port: int) -> tuple[str, int]:
+    """``SCHEME:HOST:PORT`` for ``option`` to (host, port); ``expected`` is the error's wording."""
     parts = text.strip().split(":")
-    if len(parts) != 3 or parts[0] != want:
-        raise CliValueError("--firmware-url", text, f"expected {want}:HOST:PORT for --firmware {firmware}")
+    if len(parts) != 3 or parts[0] != scheme or not parts[1]:
+        raise CliValueError(option, text, expected)
     try:
         port = int(parts[2])
     except ValueError:
-        raise CliValueError("--firmware-url", text, "port must be a number") from None
-    if not 0 <= port <= 65535:
-        raise CliValueError("--firmware-url", text, "port must be in 0..65535")
+        raise CliValueError(option, text, "port must be a number") from None
+    if not lowest_port <= port <= 65535:
+        raise CliValueError(option, text, f"port must be in {lowest_port}..65535")
     return parts[1], port
 
 
+def parse_firmware_url(firmware: str, text: str) -> tuple[str, int]:
+    """``tcp:HOST:PORT`` (px4) or ``udp:HOST:PORT`` (ardupilot) to (host, port); port 0: any free one."""
+    want = "tcp" if firmware == "px4" else "udp"
+    return _host_port("--firmware-url", text, want, f"expected {want}:HOST:PORT for --firmware {firmware}", 0)
+
+
 def parse_origin_url(text: str) -> str:
-    """``tcp:HOST:PORT`` of ArduPilot's MAVLink port for ``--origin-url``, checked."""
-    parts = text.split(":")
-    if len(parts) != 3 or parts[0] != "tcp" or not parts[1]:
-        raise CliValueError("--origin-url", text, "expected tcp:HOST:PORT (ArduPilot SITL's SERIAL1 is "
-                            "tcp:127.0.0.1:5762) or none")
-    try:
-        port = int(parts[2])
-    except ValueError:
-        raise CliValueError("--origin-url", text, "port must be a number") from None
-    if not 0 < port <= 65535:
-        raise CliValueError("--origin-url", text, "port must be in 1..65535")
-    return text
+    """``tcp:HOST:PORT`` of ArduPilot's MAVLink port for ``--origin-url``, checked (pymavlink's form)."""
+    _host_port("--origin-url", text, "tcp", "expected tcp:HOST:PORT (ArduPilot SITL's SERIAL1 is "
+               "tcp:127.0.0.1:5762) or none", 1)
+    return text.strip()
 
 
 def _refuse_own_autopilot_options(args: argparse.Namespace) -> None:

@@ -174,3 +174,20 @@ def test_no_feedback_lead_for_the_design_vehicle_or_a_fast_one():
     fast.refit()
     assert fast.adopted and fast.feedback_lead is None
     assert "no slower than the design" in fast.feedback_lead_source
+
+
+def test_auto_lag_compensation_inverts_only_an_adopted_lag_the_mission_left_to_the_flight():
+    leads = LeadSchedule(TICK_S, default_s=0.11)
+    assert leads.lag_compensation("auto") == "shift"            # nothing identified yet
+    leads.estimator = simulate(0.2, 0.04)
+    leads.refit()
+    assert leads.adopted and leads.lag_compensation("auto") == "invert"
+    assert leads.lag_compensation("shift") == "shift" and leads.lag_compensation("invert") == "invert"
+    fixed = LeadSchedule(TICK_S, default_s=0.11, lookahead_s=0.2)  # the mission set the look-ahead
+    fixed.estimator = leads.estimator
+    fixed.refit()
+    assert fixed.adopted and fixed.lag_compensation("auto") == "shift"
+    design = LeadSchedule(TICK_S, default_s=0.11)
+    design.estimator = simulate(0.05, 0.05)
+    design.refit()
+    assert not design.adopted and design.lag_compensation("auto") == "shift"

@@ -288,4 +288,5 @@ def test_a_slower_airframe_is_flown_identified_and_led(tmp_path):
     tau, tau0 = lag["feedback_lead_tau_s"]
     assert tau > tau0 and "identified" in lag["feedback_lead_source"]
     assert lag["lag_compensation"] == "invert"   # "auto": the identified, adopted lag is inverted
+    assert report(out)["map"]["lag_compensation"] == "invert"   # what was flown, not the mission's "auto"
     assert "airframe" in proc.stdout and "motor40.yaml" in proc.stdout   # (the line may wrap)
