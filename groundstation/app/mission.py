@@ -21,7 +21,8 @@ acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residua
 ``estimator.observer``, ``position_noise_m`` and ``disturbance_walk_m_s2`` (the disturbance
 observer that fuses eq. 7 with the position, ``method.observer``; false flies the paper's
 low-pass filters),
-``map.vertical_lookahead_s`` (look-ahead of the vertical force) and ``signing_key_file`` (MAVLink 2
+``map.vertical_lookahead_s`` (look-ahead of the vertical force), ``map.lag_compensation`` and
+``map.delay_compensation`` (the record moved back by its estimate's delay; docs/control.md) and ``signing_key_file`` (MAVLink 2
 signing; a relative path is relative to the mission file).
 """
 
@@ -188,6 +189,10 @@ class MapSpec:
     # (its first-order inverse, f + tau df/dt; dmap.MapFeedForward), or "auto": invert where the
     # vehicle's lag was identified and adopted (a vehicle slower than the design), else shift
     lag_compensation: str = "auto"
+    # move the record back along the path by the outbound estimate's delay before the return
+    # (the force recorded at a place is the one met a delay earlier; docs/control.md "Where the
+    # record was taken"); false feeds it where it was recorded
+    delay_compensation: bool = True
 
 
 @dataclass(frozen=True)

@@ -300,6 +300,7 @@ class FlightFacts:
     trips: dict | None = None  # method.trips.merge_trips's figures (gcs fly --map)
     # the autopilot's local position minus the simulator's TRUE_POS at take-off, m NED (a firmware rig)
     truth_frame_offset_m: tuple[float, float, float] | None = None
+    record_delay_s: float | None = None  # how far back the record was moved for the return, s (None: not moved)
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -331,6 +332,7 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                 "lookahead_s": (facts.response_lag or {}).get("lookahead_s", mission.map.lookahead_s),
                 "vertical_lookahead_s": mission.map.vertical_lookahead_s,
                 "lag_compensation": (facts.response_lag or {}).get("lag_compensation", mission.map.lag_compensation),
+                "delay_compensation_s": facts.record_delay_s,
                 "samples": facts.map_samples, "trips": facts.trips},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,

@@ -183,6 +183,7 @@ class FlightRunner:
         self.position_velocity = PositionVelocity()
         self._velocity_tick: tuple[TickSample, tuple] | None = None  # this tick's sample and velocity
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
+        self.record_delay_s: float | None = None  # the record's delay compensated on the return, s
         self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -393,7 +394,7 @@ class FlightRunner:
             m = self.mission
             mp = m.map
             self.return_mode = start_return_mode(m.return_leg.mode, ReturnContext(
-                dmap=self.files.dmap, reference=self.reference,
+                dmap=self._record_for_return(), reference=self.reference,
                 map=MapOptions(mp.lookup, mp.k, mp.max_distance_m, self.timing.leads.lookahead_s, mp.vertical_lookahead_s,
                                self.timing.leads.lag_compensation(mp.lag_compensation)),
                 residual_cutoff_hz=m.estimator.residual_cutoff_hz, tick_s=TICK_S, mass_kg=m.vehicle.mass_kg,
@@ -403,6 +404,20 @@ class FlightRunner:
                                                      self.estimate.observer_input))
         except ReturnModeError as exc:
             raise Abort(str(exc)) from None
+
+    def _record_for_return(self):
+        """The record the return feeds forward: with ``map.delay_compensation``, moved back along
+        the path by the delay of the estimate that recorded it (the observer's ramp lag with the
+        noise it measured, or the paper's low-pass's), since the force recorded at a place is the
+        one met that long before (docs/control.md "Where the record was taken")."""
+        dmap = self.files.dmap
+        if self.mission.return_leg.mode != "map" or not self.mission.map.delay_compensation:
+            return dmap
+        obs = self.estimate.observer
+        self.record_delay_s = (obs.ramp_lag_s() if obs is not None
+                               else estimation.lowpass_ramp_lag_s(self.mission.estimator.force_cutoff_hz, TICK_S))
+        self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
+        return dmap.lag_compensated(self.record_delay_s)
 
     def control(self, s: TickSample, t: float, ref: ReferenceSample, phase: str) -> None:
         vel = self.velocity(s)
@@ -551,4 +566,5 @@ class FlightRunner:
                                                         self.mission.map.lag_compensation)),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
                                   thrust_scale=self.hover.as_dict() if self.hover is not None else None,
-                                  trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m)
+                                  trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m,
+                                  record_delay_s=self.record_delay_s)

@@ -25,6 +25,7 @@ __all__ = [
     "DEFAULT_RESIDUAL_CUTOFF_HZ",
     "DEFAULT_BIAS_CUTOFF_HZ",
     "lowpass_alpha",
+    "lowpass_ramp_lag_s",
     "LowPassFilter",
     "MotorThrustModel",
     "thrust_from_normalized",
@@ -95,6 +96,13 @@ def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
     if not cutoff_hz > 0.0:
         raise EstimationError(f"lowpass_alpha(): cutoff_hz must be > 0 (or inf), got {cutoff_hz}")
     return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
+
+
+def lowpass_ramp_lag_s(cutoff_hz: float, dt_s: float) -> float:
+    """How far behind a ramp the first-order low-pass of :func:`lowpass_alpha` settles, s:
+    ``dt (1 - alpha) / alpha`` (its steady error on a ramp of slope r is r times this)."""
+    a = lowpass_alpha(cutoff_hz, dt_s)
+    return dt_s * (1.0 - a) / a
 
 
 class LowPassFilter:

@@ -37,7 +37,7 @@ import numpy as np
 from groundstation.method.control import TICK_S
 from groundstation.method.estimation import DEFAULT_FORCE_CUTOFF_HZ, EstimationError, lowpass_alpha
 
-__all__ = ["DEFAULT_DISTURBANCE_WALK_M_S2", "DEFAULT_POSITION_NOISE_M", "NOISE_TIME_CONSTANT_S",
+__all__ = ["DEFAULT_DISTURBANCE_WALK_M_S2", "DEFAULT_POSITION_NOISE_M", "NOISE_TIME_CONSTANT_S", "RAMP_LAG_TICKS",
            "accel_noise_floor", "DisturbanceObserver"]
 
 #: How much the disturbance acceleration may change in one 20 ms tick (rms), m/s^2: the process
@@ -59,6 +59,10 @@ DEFAULT_POSITION_NOISE_M = 1.0e-3
 #: estimate averages 100 samples), short against a flight's stages (vibration changes with the
 #: rotor speeds of a manoeuvre).
 NOISE_TIME_CONSTANT_S = 2.0
+
+#: Ticks of the ramp ``DisturbanceObserver.ramp_lag_s`` runs: 8 s, fifty times the slowest time
+#: constant the observer's gains reach (0.15 s at 1 m/s^2 of accelerometer noise per sample).
+RAMP_LAG_TICKS = 400
 
 
 def accel_noise_floor(cutoff_hz: float, walk_m_s2: float, dt_s: float = TICK_S) -> float:
@@ -149,6 +153,29 @@ class DisturbanceObserver:
 
     def copy(self) -> "DisturbanceObserver":
         return copy.deepcopy(self)
+
+    def ramp_lag_s(self, ticks: int = RAMP_LAG_TICKS) -> float:
+        """The estimate's delay of a slowly changing disturbance, s: how far behind a ramp in
+        ``d`` its estimate settles, with the accelerometer noise measured so far (the gains it
+        flies with), fed noise-free measurements of a point mass under that ramp. A record taken
+        at speed ``v`` sits ``v`` times this behind the flow along the path;
+        ``DisturbanceMap.lag_compensated`` moves it back (docs/control.md "Where the record
+        was taken")."""
+        o = DisturbanceObserver(1.0, self.walk_m_s2, self.position_noise_m, self.dt_s)
+        o.noise_floor_m_s2 = self.noise_floor_m_s2
+        o._noise_var = self._noise_var.copy()
+        o.measure_noise = lambda z, since_s: None  # fly the gains of the noise measured, not the ramp's
+        o.start((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        dt = self.dt_s
+        p = v = d = 0.0
+        est = np.zeros(3)
+        for k in range(1, ticks + 1):  # a ramp of 1 m/s^2 per s (the filter is linear)
+            d_mid = (k - 0.5) * dt  # the ramp's mean over the period just ended
+            p += v * dt + 0.5 * d_mid * dt * dt
+            v += d_mid * dt
+            d = k * dt
+            est = o.update((p, p, p), (d, d, d), (0.0, 0.0, 0.0), dt)
+        return float(max(0.0, d - est.min()))
 
     def shift(self, delta_ned_m_s2: Sequence[float]) -> None:
         """Add ``delta`` to the estimate of ``d`` (the known part changed by ``-delta``)."""

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.method.estimation import EstimationError, lowpass_alpha
+from groundstation.method.estimation import EstimationError, LowPassFilter, lowpass_alpha, lowpass_ramp_lag_s
 from groundstation.method.observer import (DEFAULT_DISTURBANCE_WALK_M_S2, DisturbanceObserver, ObserverInput,
                                            ReturnObserver, accel_noise_floor)
 
@@ -57,6 +57,36 @@ def test_with_a_quiet_accelerometer_and_no_position_it_is_the_low_pass():
     y = [obs.update(None, np.array([step, 0.0, 0.0]), np.zeros(3), DT)[0] / step for _ in range(10)]
     expected = [1.0 - (1.0 - alpha) ** (k + 1) for k in range(10)]
     assert np.allclose(y, expected, atol=2e-3)
+
+
+def test_the_low_pass_trails_a_ramp_by_its_closed_form():
+    # y_k = y_(k-1) + alpha (x_k - y_(k-1)) on x_k = r k dt settles r dt (1 - alpha) / alpha behind
+    f = LowPassFilter(4.0, DT, 0.0)
+    for k in range(1, 400):
+        y = f.update(k * DT)
+    assert k * DT - y == pytest.approx(lowpass_ramp_lag_s(4.0, DT), rel=1e-6)
+    assert lowpass_ramp_lag_s(4.0, DT) == pytest.approx(DT * (1 - lowpass_alpha(4.0, DT)) / lowpass_alpha(4.0, DT))
+
+
+def test_ramp_lag_with_a_quiet_accelerometer_and_no_position_is_the_low_pass_s():
+    # the floor binds: the steady gain is the 4 Hz low-pass's alpha, so is the delay
+    obs = DisturbanceObserver(4.0, DEFAULT_DISTURBANCE_WALK_M_S2, position_noise_m=None)
+    assert obs.ramp_lag_s() == pytest.approx(lowpass_ramp_lag_s(4.0, DT), rel=0.01)
+
+
+def test_ramp_lag_is_how_far_the_observer_trails_a_ramp_in_flight():
+    # a vibrating accelerometer (0.56 m/s^2 per sample, the SITL's with vibration) and the 1 mm
+    # position: the observer measures the noise and trails a ramp in d by the delay ramp_lag_s
+    # says for the noise it measured; the position makes it faster than the accelerometer alone
+    rate = 0.5  # m/s^2 per s
+    obs = DisturbanceObserver()
+    est, truth = fly(obs, lambda k: (rate * k * DT, 0.0, 0.0), 3000, accel_noise=0.56, pos_noise=2e-4, seed=3)
+    trailing = (truth[500:, 0] - est[500:, 0]).mean() / rate
+    lag = obs.ramp_lag_s()
+    assert trailing == pytest.approx(lag, rel=0.1)
+    accel_only = DisturbanceObserver(position_noise_m=None)
+    accel_only._noise_var = obs._noise_var.copy()
+    assert lowpass_ramp_lag_s(4.0, DT) < lag < accel_only.ramp_lag_s()
 
 
 def test_it_measures_the_accelerometer_noise():

@@ -21,6 +21,8 @@ import numpy as np
 import pytest
 import yaml
 
+from groundstation.method.observer import DisturbanceObserver
+
 pytestmark = pytest.mark.sitl
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -90,6 +92,12 @@ def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
                                                            rel=1e-6)
     assert r["vehicle"]["rotor_drag_source"] == "vehicle EKF2_MCOEF"
     assert not any("MCOEF" in w for w in r["warnings"])
+    # the record was moved back by the delay of the observer that recorded it, with the noise it
+    # measured (reported at the return's start, one tick before the delay was taken)
+    obs = DisturbanceObserver()
+    obs._noise_var = np.array(r["estimator"]["accel_noise_m_s2"]) ** 2
+    assert r["map"]["delay_compensation_s"] == pytest.approx(obs.ramp_lag_s(), rel=0.05)
+    assert "record moved back" in proc.stdout
 
 
 def test_the_design_vehicle_keeps_the_design_leads(jet_map):
@@ -147,6 +155,7 @@ def test_map_return_beats_baseline_on_the_jet(jet_map, jet_baseline):
     (p_map, out_map), (p_base, out_base) = jet_map, jet_baseline
     assert p_map.returncode == 0 and p_base.returncode == 0, p_base.stderr[-2000:]
     r_map, r_base = report(out_map), report(out_base)
+    assert r_base["map"]["delay_compensation_s"] is None  # baseline feeds nothing forward
     if r_map["link"]["setpoint_resends"] == 0 and r_base["link"]["setpoint_resends"] == 0:
         # same seed, same commands on the same ticks: the outbound legs are identical (lockstep)
         assert r_map["legs"]["outbound"]["rmse_m"] == r_base["legs"]["outbound"]["rmse_m"]
