@@ -413,11 +413,17 @@ class FlightRunner:
         dmap = self.files.dmap
         if self.mission.return_leg.mode != "map" or not self.mission.map.delay_compensation:
             return dmap
+        if self.record_delay_s is None:  # no hold at B: taken now
+            self._take_record_delay()
+        self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
+        return dmap.lag_compensated(self.record_delay_s)
+
+    def _take_record_delay(self) -> None:
+        """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the
+        hold, where a late setpoint does no harm, rather than at the return's first tick)."""
         obs = self.estimate.observer
         self.record_delay_s = (obs.ramp_lag_s() if obs is not None
                                else estimation.lowpass_ramp_lag_s(self.mission.estimator.force_cutoff_hz, TICK_S))
-        self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
-        return dmap.lag_compensated(self.record_delay_s)
 
     def control(self, s: TickSample, t: float, ref: ReferenceSample, phase: str) -> None:
         vel = self.velocity(s)
@@ -454,6 +460,9 @@ class FlightRunner:
             self.files.complete_map()
             if self.prior_map is not None and self.trips is None and self.files.map_complete:
                 self._merge_prior()
+            if (self.record_delay_s is None and self.mission.map.delay_compensation
+                    and self.mission.return_leg.mode == "map"):
+                self._take_record_delay()
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self.log(s, t, ref, phase, fd_est, fd_ff, tau)

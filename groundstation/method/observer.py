@@ -60,9 +60,11 @@ DEFAULT_POSITION_NOISE_M = 1.0e-3
 #: rotor speeds of a manoeuvre).
 NOISE_TIME_CONSTANT_S = 2.0
 
-#: Ticks of the ramp ``DisturbanceObserver.ramp_lag_s`` runs: 8 s, fifty times the slowest time
-#: constant the observer's gains reach (0.15 s at 1 m/s^2 of accelerometer noise per sample).
-RAMP_LAG_TICKS = 400
+#: Ticks of the ramp ``DisturbanceObserver.ramp_lag_s`` runs: 2 s, thirteen times the slowest
+#: time constant the observer's gains reach (0.155 s at 2 m/s^2 of accelerometer noise per sample);
+#: the delay it gives agrees with a 20 s ramp's to 1e-4 s at every noise from the floor to that.
+#: About 5-10 ms of CPU.
+RAMP_LAG_TICKS = 100
 
 
 def accel_noise_floor(cutoff_hz: float, walk_m_s2: float, dt_s: float = TICK_S) -> float:
