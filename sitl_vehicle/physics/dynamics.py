@@ -97,6 +97,7 @@ class Quadrotor:
         self._alpha = 0.0
         self._beta = 1.0
         wind = world.wind
+        self._wind_flat = getattr(wind, "velocities_flat", None)
         self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
         self._wind_one = wind.velocity_ned_m_s
 
@@ -157,20 +158,27 @@ class Quadrotor:
         r20 = 2.0 * (xz - sy); r21 = 2.0 * (yz + sx); r22 = 1.0 - 2.0 * (xx + yy)
 
         (ax1, ay1, az1), (ax2, ay2, az2), (ax3, ay3, az3), (ax4, ay4, az4) = self._rotors
-        # Wind at the four rotor hubs and the centre.
+        # Wind at the four rotor hubs and the centre (flat: x, y, z of each point in turn).
         pts = (
-            (px + r00 * ax1 + r01 * ay1 + r02 * az1, py + r10 * ax1 + r11 * ay1 + r12 * az1, pz + r20 * ax1 + r21 * ay1 + r22 * az1),
-            (px + r00 * ax2 + r01 * ay2 + r02 * az2, py + r10 * ax2 + r11 * ay2 + r12 * az2, pz + r20 * ax2 + r21 * ay2 + r22 * az2),
-            (px + r00 * ax3 + r01 * ay3 + r02 * az3, py + r10 * ax3 + r11 * ay3 + r12 * az3, pz + r20 * ax3 + r21 * ay3 + r22 * az3),
-            (px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4),
-            (px, py, pz),
+            px + r00 * ax1 + r01 * ay1 + r02 * az1, py + r10 * ax1 + r11 * ay1 + r12 * az1, pz + r20 * ax1 + r21 * ay1 + r22 * az1,
+            px + r00 * ax2 + r01 * ay2 + r02 * az2, py + r10 * ax2 + r11 * ay2 + r12 * az2, pz + r20 * ax2 + r21 * ay2 + r22 * az2,
+            px + r00 * ax3 + r01 * ay3 + r02 * az3, py + r10 * ax3 + r11 * ay3 + r12 * az3, pz + r20 * ax3 + r21 * ay3 + r22 * az3,
+            px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4,
+            px, py, pz,
         )
-        batch = self._wind_batch
-        if batch is not None:
-            w1, w2, w3, w4, w5 = batch(t_s, pts)
+        flat = self._wind_flat
+        if flat is not None:
+            (w1x, w1y, w1z, w2x, w2y, w2z, w3x, w3y, w3z, w4x, w4y, w4z,
+             w5x, w5y, w5z) = flat(t_s, pts)
         else:
-            one = self._wind_one
-            w1, w2, w3, w4, w5 = [one(t_s, p_) for p_ in pts]
+            batch = self._wind_batch
+            if batch is not None:
+                w1, w2, w3, w4, w5 = batch(t_s, [pts[i:i + 3] for i in range(0, 15, 3)])
+            else:
+                one = self._wind_one
+                w1, w2, w3, w4, w5 = [one(t_s, pts[i:i + 3]) for i in range(0, 15, 3)]
+            (w1x, w1y, w1z), (w2x, w2y, w2z), (w3x, w3y, w3z), (w4x, w4y, w4z), (w5x, w5y, w5z) = (
+                w1, w2, w3, w4, w5)
 
         kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
         # Motors: exact first-order lag; forces use the exact mean thrust over the step.
@@ -198,22 +206,22 @@ class Quadrotor:
         o4 = sqrt(t4 * inv_k_eta) if t4 > 0.0 else 0.0
         # Air velocity relative to each rotor in FRD: R^T (v - w_i) + omega x r_i; then
         # F_i = -W_i (k_d b_x, k_d b_y, k_z b_z).
-        dx_, dy_, dz_ = vx - w1[0], vy - w1[1], vz - w1[2]
+        dx_, dy_, dz_ = vx - w1x, vy - w1y, vz - w1z
         k = -kd * o1
         f1x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az1 - wz * ay1)
         f1y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax1 - wx * az1)
         f1z = -kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
-        dx_, dy_, dz_ = vx - w2[0], vy - w2[1], vz - w2[2]
+        dx_, dy_, dz_ = vx - w2x, vy - w2y, vz - w2z
         k = -kd * o2
         f2x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az2 - wz * ay2)
         f2y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax2 - wx * az2)
         f2z = -kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
-        dx_, dy_, dz_ = vx - w3[0], vy - w3[1], vz - w3[2]
+        dx_, dy_, dz_ = vx - w3x, vy - w3y, vz - w3z
         k = -kd * o3
         f3x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az3 - wz * ay3)
         f3y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax3 - wx * az3)
         f3z = -kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
-        dx_, dy_, dz_ = vx - w4[0], vy - w4[1], vz - w4[2]
+        dx_, dy_, dz_ = vx - w4x, vy - w4y, vz - w4z
         k = -kd * o4
         f4x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az4 - wz * ay4)
         f4y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax4 - wx * az4)
@@ -232,7 +240,7 @@ class Quadrotor:
         s1, s2, s3, s4 = self._spin
         mz = s1 * t1 + s2 * t2 + s3 * t3 + s4 * t4
         # Parasitic body drag with the wind at the centre.
-        ax, ay, az = vx - w5[0], vy - w5[1], vz - w5[2]
+        ax, ay, az = vx - w5x, vy - w5y, vz - w5z
         bx = r00 * ax + r10 * ay + r20 * az
         by = r01 * ax + r11 * ay + r21 * az
         bz = r02 * ax + r12 * ay + r22 * az

@@ -33,6 +33,7 @@ JET_DECAY_CONSTANT_B = 5.8          # u_c/U0 = B D/(x - x0); Hussein, Capp & Geo
 JET_SPREAD_RATE = 0.094             # S (no unit): r_half = S (x - x0); Hussein, Capp & George 1994 (LDA)
 JET_POTENTIAL_CORE_DIAMETERS = 6.0  # centreline keeps the exit speed to x = 6 D (REFERENCES; Pope 2000 ch. 5)
 LN2 = math.log(2.0)
+_NEG_LN2 = -LN2
 _TWO_PI = 2.0 * math.pi
 
 # ---- Dryden constants (docs/physics.md "Dryden turbulence") -------------------------------------
@@ -141,6 +142,16 @@ class UniformWind:
         v = [s * u0, s * u1, s * u2]
         return [list(v) for _ in points]
 
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
+        """Add the velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc`` (same layout)."""
+        s = self.time_profile.scale(t_s)
+        u0, u1, u2 = self.velocity
+        v0, v1, v2 = s * u0, s * u1, s * u2
+        for i in range(0, len(flat), 3):
+            acc[i] += v0
+            acc[i + 1] += v1
+            acc[i + 2] += v2
+
     def advance(self, t_s: float, dt_s: float) -> None:
         return None
 
@@ -220,6 +231,13 @@ class RoundJet(_Advancing):
             self._block_len_rad = 0.0
             self.blocked_fraction = 0.0
         self._open_fraction = 1.0 - self.blocked_fraction
+        # Hot path: a jet along a world axis (direction exactly +-1 on one axis, +0.0 on the
+        # others) gives x and r with fewer operations and the same bits (add_velocities_flat).
+        self._axis = -1
+        for i in (0, 1, 2):
+            others = [self.direction[j] for j in (0, 1, 2) if j != i]
+            if abs(self.direction[i]) == 1.0 and all(v == 0.0 and math.copysign(1.0, v) > 0.0 for v in others):
+                self._axis = i
         self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
         self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 3)
@@ -358,6 +376,86 @@ class RoundJet(_Advancing):
             u *= s
             out.append([u * gx, u * gy, u * gz])
         return out
+
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
+        """Hot path of the vehicle step: add this jet's velocity at the points
+        ``flat = (x0, y0, z0, x1, y1, z1, ...)`` (NED, m) to ``acc`` (same layout, m/s).
+
+        The same arithmetic as ``velocities_ned_m_s``, hence the same bits in the sum, with the
+        work that does not change a bit left out: points behind the exit add nothing (acc + 0.0
+        is acc: a sum that starts at +0.0 is never -0.0); a constant time profile (s = 1) is
+        not multiplied in; for a jet along a world axis (``_axis``) x and r drop the terms
+        that are exact zeros (x = +-p_axis, r = the hypotenuse of the two other coordinates).
+        """
+        tp = self.time_profile
+        s = 1.0 if tp.kind == "constant" else tp.scale(t_s)
+        scaled = s != 1.0
+        cx, cy, cz = self.exit_center
+        dx, dy, dz = self.direction
+        ti = self.turbulence_intensity
+        n = self._n
+        gx, gy, gz = dx + ti * n[0], dy + ti * n[1], dz + ti * n[2]
+        blocked = self._block_len_rad > 0.0
+        xp = self.core_length_m
+        U0 = self.exit_speed_m_s
+        R = 0.5 * self.exit_diameter_m
+        bp = self.core_end_half_width_m
+        x0 = self.virtual_origin_m
+        far_k = U0 * JET_DECAY_CONSTANT_B * self.exit_diameter_m
+        spread = JET_SPREAD_RATE
+        neg_ln2 = _NEG_LN2
+        exp = math.exp
+        sqrt = math.sqrt
+        axis = self._axis
+        sign = (dx, dy, dz)[axis] if axis >= 0 else 0.0
+        for i in range(0, len(flat), 3):
+            px, py, pz = flat[i] - cx, flat[i + 1] - cy, flat[i + 2] - cz
+            if axis == 0:
+                x = px if sign > 0.0 else -px
+                if x <= 0.0:
+                    continue
+                rx, ry, rz = 0.0, py, pz
+                r = sqrt(py * py + pz * pz)
+            elif axis == 2:
+                x = pz if sign > 0.0 else -pz
+                if x <= 0.0:
+                    continue
+                rx, ry, rz = px, py, 0.0
+                r = sqrt(px * px + py * py)
+            elif axis == 1:
+                x = py if sign > 0.0 else -py
+                if x <= 0.0:
+                    continue
+                rx, ry, rz = px, 0.0, pz
+                r = sqrt(px * px + pz * pz)
+            else:
+                x = px * dx + py * dy + pz * dz
+                if x <= 0.0:
+                    continue
+                rx, ry, rz = px - x * dx, py - x * dy, pz - x * dz
+                r = sqrt(rx * rx + ry * ry + rz * rz)
+            if x < xp:
+                sx = x / xp
+                r_core = R * (1.0 - sx)
+                if r <= r_core:
+                    u = U0
+                else:
+                    q = (r - r_core) / (sx * bp)
+                    u = U0 * exp(neg_ln2 * q * q)
+            else:
+                xv = x - x0
+                q = r / (spread * xv)
+                u = far_k / xv * exp(neg_ln2 * q * q)
+            if blocked and u > 1e-12:
+                e1 = self.angle_ref_e1
+                e2 = self.angle_ref_e2
+                ang = math.atan2(rx * e2[0] + ry * e2[1] + rz * e2[2], rx * e1[0] + ry * e1[1] + rz * e1[2])
+                u *= self._open_factor(x, r, ang)
+            if scaled:
+                u *= s
+            acc[i] += u * gx
+            acc[i + 1] += u * gy
+            acc[i + 2] += u * gz
 
     def advance(self, t_s: float, dt_s: float) -> None:
         if not self._claim(t_s, dt_s):
@@ -524,6 +622,14 @@ class DrydenWind(_Advancing):
         v = self.velocity_ned_m_s(t_s, (0.0, 0.0, 0.0))
         return [[v[0], v[1], v[2]] for _ in points]
 
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
+        """Add the (uniform) velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc``."""
+        v0, v1, v2 = self.velocity_ned_m_s(t_s, (0.0, 0.0, 0.0))
+        for i in range(0, len(flat), 3):
+            acc[i] += v0
+            acc[i + 1] += v1
+            acc[i + 2] += v2
+
     def advance(self, t_s: float, dt_s: float) -> None:
         if not self._claim(t_s, dt_s):
             return
@@ -566,6 +672,26 @@ class WindSum:
                 acc[1] += v[1]
                 acc[2] += v[2]
         return out
+
+    def velocities_flat(self, t_s: float, flat: Sequence[float]) -> list[float]:
+        """The summed wind at the points ``flat = (x0, y0, z0, x1, y1, z1, ...)``, NED, m, as one
+        flat list (vx0, vy0, vz0, vx1, ...), m/s: the same numbers as velocities_ned_m_s (each
+        component added in turn to a sum that starts at 0.0), without a list per point (the
+        vehicle step's hot path)."""
+        acc = [0.0] * len(flat)
+        for c in self.components:
+            add = getattr(c, "add_velocities_flat", None)
+            if add is not None:
+                add(t_s, flat, acc)
+                continue
+            batch = getattr(c, "velocities_ned_m_s", None)
+            pts = [flat[i:i + 3] for i in range(0, len(flat), 3)]
+            vs = batch(t_s, pts) if batch is not None else [c.velocity_ned_m_s(t_s, p) for p in pts]
+            for j, v in enumerate(vs):
+                acc[3 * j] += v[0]
+                acc[3 * j + 1] += v[1]
+                acc[3 * j + 2] += v[2]
+        return acc
 
     def advance(self, t_s: float, dt_s: float) -> None:
         for c in self.components:
