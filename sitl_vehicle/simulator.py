@@ -365,7 +365,7 @@ class Simulator:
         self._est_predict = self._est.predict
         self._est_correct = self._est.correct
         self._motor_update = self._motor_model.update
-        self._wrench = self._mixer.wrench
+        self._prop_torque = self._mixer.torque
         self._mix = self._mixer.mix
         self._obs_update = self._observer.update
         self._land_update = self._land.update
@@ -407,9 +407,9 @@ class Simulator:
         # torque observer: mean propeller torque over the step that just ended (motor model)
         p0, p1, p2, p3 = self._thrust_model_prev
         self._thrust_model_prev = n0, n1, n2, n3 = self._motor_update(cmd)
-        _, tpx, tpy, tpz = self._wrench((0.5 * (p0 + n0), 0.5 * (p1 + n1), 0.5 * (p2 + n2), 0.5 * (p3 + n3)))
         rate = est.rate_frd_rad_s
-        tau_hat = self._obs_update(rate, (tpx, tpy, tpz))
+        tau_hat = self._obs_update(rate, self._prop_torque(0.5 * (p0 + n0), 0.5 * (p1 + n1),
+                                                           0.5 * (p2 + n2), 0.5 * (p3 + n3)))
 
         # land detector and commander
         was_landed = self._land.landed

@@ -51,6 +51,8 @@ class OnboardEstimator:
                  att_bandwidth_rad_s: float, vel_bandwidth_rad_s: float, gravity_m_s2: float,
                  accel_bias_bandwidth_rad_s: float | None = None) -> None:
         self.dt_s = dt_s
+        self._half_dt = 0.5 * dt_s
+        self._half_dt2 = 0.5 * dt_s * dt_s
         self.gravity_m_s2 = gravity_m_s2
         self._kp_att = 2.0 * self.ZETA * att_bandwidth_rad_s
         self._ki_att_dt = att_bandwidth_rad_s ** 2 * mocap_dt_s
@@ -77,10 +79,11 @@ class OnboardEstimator:
     def predict(self, gyro_frd_rad_s: Vec3, accel_frd_m_s2: Vec3) -> None:
         """Propagate one IMU interval with the gyro and the accelerometer's specific force."""
         bx, by, bz = self.gyro_bias_frd_rad_s
-        ox, oy, oz = gyro_frd_rad_s[0] - bx, gyro_frd_rad_s[1] - by, gyro_frd_rad_s[2] - bz
+        gx, gy, gz = gyro_frd_rad_s
+        ox, oy, oz = gx - bx, gy - by, gz - bz
         self.rate_frd_rad_s = (ox, oy, oz)
         cx, cy, cz = self._corr
-        h = 0.5 * self.dt_s
+        h = self._half_dt
         ox, oy, oz = (ox + cx) * h, (oy + cy) * h, (oz + cz) * h
         w, x, y, z = self.q_wxyz
         w, x, y, z = (w - x * ox - y * oy - z * oz, x + w * ox + y * oz - z * oy,
@@ -90,7 +93,8 @@ class OnboardEstimator:
         self.q_wxyz = (w, x, y, z)
         # bias-corrected specific force to NED acceleration
         bx, by, bz = self.accel_bias_frd_m_s2
-        ax, ay, az = accel_frd_m_s2[0] - bx, accel_frd_m_s2[1] - by, accel_frd_m_s2[2] - bz
+        fx, fy, fz = accel_frd_m_s2
+        ax, ay, az = fx - bx, fy - by, fz - bz
         tx = 2.0 * (y * az - z * ay)
         ty = 2.0 * (z * ax - x * az)
         tz = 2.0 * (x * ay - y * ax)
@@ -100,7 +104,7 @@ class OnboardEstimator:
         dt = self.dt_s
         vn, ve, vd = self.vel_ned_m_s
         pn, pe, pd = self.pos_ned_m
-        hdt2 = 0.5 * dt * dt
+        hdt2 = self._half_dt2
         self.pos_ned_m = (pn + vn * dt + an * hdt2, pe + ve * dt + ae * hdt2, pd + vd * dt + ad * hdt2)
         self.vel_ned_m_s = (vn + an * dt, ve + ae * dt, vd + ad * dt)
 

@@ -64,6 +64,7 @@ class Mixer:
                              "(collective does not split equally)")
         self.max_thrust_per_motor_n = float(max_thrust_per_motor_n)
         self._b = tuple(tuple(float(v) for v in row) for row in b)
+        self._b_torque = self._b[1] + self._b[2] + self._b[3]   # the torque rows, flat (hot path)
         # per-motor coefficients of tau_x, tau_y (roll/pitch) and tau_z (yaw)
         self._rp = tuple((float(m[i, 1]), float(m[i, 2])) for i in range(4))
         self._yaw = tuple(float(m[i, 3]) for i in range(4))
@@ -93,8 +94,20 @@ class Mixer:
         r1 = a1 * tx + b1 * ty
         r2 = a2 * tx + b2 * ty
         r3 = a3 * tx + b3 * ty
-        lo = min(r0, r1, r2, r3)
-        hi = max(r0, r1, r2, r3)
+        # min() and max() of the four, as comparisons (the same element: the first of ties)
+        lo = hi = r0
+        if r1 < lo:
+            lo = r1
+        if r1 > hi:
+            hi = r1
+        if r2 < lo:
+            lo = r2
+        if r2 > hi:
+            hi = r2
+        if r3 < lo:
+            lo = r3
+        if r3 > hi:
+            hi = r3
         c = 0.25 * collective_n
         if hi - lo > top:
             g = top / (hi - lo)
@@ -144,11 +157,14 @@ class Mixer:
     def wrench(self, thrusts_n: Sequence[float]) -> tuple[float, float, float, float]:
         """(total thrust N, tau_x, tau_y, tau_z N m, FRD) produced by four motor thrusts: B t."""
         t0, t1, t2, t3 = thrusts_n
-        b = self._b
-        return (t0 + t1 + t2 + t3,
-                b[1][0] * t0 + b[1][1] * t1 + b[1][2] * t2 + b[1][3] * t3,
-                b[2][0] * t0 + b[2][1] * t1 + b[2][2] * t2 + b[2][3] * t3,
-                b[3][0] * t0 + b[3][1] * t1 + b[3][2] * t2 + b[3][3] * t3)
+        return (t0 + t1 + t2 + t3,) + self.torque(t0, t1, t2, t3)
+
+    def torque(self, t0: float, t1: float, t2: float, t3: float) -> Vec3:
+        """(tau_x, tau_y, tau_z) N m, FRD, of four motor thrusts (N): the torque rows of ``wrench``."""
+        x0, x1, x2, x3, y0, y1, y2, y3, z0, z1, z2, z3 = self._b_torque
+        return (x0 * t0 + x1 * t1 + x2 * t2 + x3 * t3,
+                y0 * t0 + y1 * t1 + y2 * t2 + y3 * t3,
+                z0 * t0 + z1 * t1 + z2 * t2 + z3 * t3)
 
 
 class MotorModel:

@@ -30,12 +30,14 @@ class RateController:
         self._kx = self._jx / rate_xy_time_constant_s
         self._ky = self._jy / rate_xy_time_constant_s
         self._kz = self._jz / rate_z_time_constant_s
+        self._jzy, self._jxz, self._jyx = self._jz - self._jy, self._jx - self._jz, self._jy - self._jx
 
     def torque_setpoint(self, rate_frd_rad_s: Vec3, rate_des_frd_rad_s: Vec3,
                         tau_d_hat_frd_nm: Vec3 = (0.0, 0.0, 0.0)) -> Vec3:
         """Torque setpoint, FRD, N m (rates in rad/s from the gyro, estimate in N m)."""
         wx, wy, wz = rate_frd_rad_s
-        jx, jy, jz = self._jx, self._jy, self._jz
-        return (self._kx * (rate_des_frd_rad_s[0] - wx) + (jz - jy) * wy * wz - tau_d_hat_frd_nm[0],
-                self._ky * (rate_des_frd_rad_s[1] - wy) + (jx - jz) * wz * wx - tau_d_hat_frd_nm[1],
-                self._kz * (rate_des_frd_rad_s[2] - wz) + (jy - jx) * wx * wy - tau_d_hat_frd_nm[2])
+        dx, dy, dz = rate_des_frd_rad_s
+        ex, ey, ez = tau_d_hat_frd_nm
+        return (self._kx * (dx - wx) + self._jzy * wy * wz - ex,
+                self._ky * (dy - wy) + self._jxz * wz * wx - ey,
+                self._kz * (dz - wz) + self._jyx * wx * wy - ez)

@@ -34,17 +34,18 @@ class TorqueObserver:
             raise ValueError(f"autopilot/torque_observer.py: need dt_s > 0 and cutoff_hz > 0, got {dt_s!r}, "
                              f"{cutoff_hz!r}")
         self._jx, self._jy, self._jz = (float(j) for j in inertia_kg_m2)
+        self._jzy, self._jxz, self._jyx = self._jz - self._jy, self._jx - self._jz, self._jy - self._jx
         self._inv_dt = 1.0 / dt_s
         self._a = 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt_s)
         self._prev: Vec3 | None = None
-        self._s1 = [0.0, 0.0, 0.0]
+        self._s1: Vec3 = (0.0, 0.0, 0.0)
         self.tau_d_hat_frd_nm: Vec3 = (0.0, 0.0, 0.0)
         """Latest estimate, FRD, N m."""
 
     def reset(self) -> None:
         """Forget the filter state (the next sample only primes the difference quotient)."""
         self._prev = None
-        self._s1 = [0.0, 0.0, 0.0]
+        self._s1 = (0.0, 0.0, 0.0)
         self.tau_d_hat_frd_nm = (0.0, 0.0, 0.0)
 
     def update(self, gyro_frd_rad_s: Vec3, tau_p_frd_nm: Vec3) -> Vec3:
@@ -61,15 +62,17 @@ class TorqueObserver:
         px, py, pz = prev
         jx, jy, jz = self._jx, self._jy, self._jz
         k = self._inv_dt
+        tx, ty, tz = tau_p_frd_nm
         mx, my, mz = 0.5 * (wx + px), 0.5 * (wy + py), 0.5 * (wz + pz)
-        rx = jx * (wx - px) * k + (jz - jy) * my * mz - tau_p_frd_nm[0]
-        ry = jy * (wy - py) * k + (jx - jz) * mz * mx - tau_p_frd_nm[1]
-        rz = jz * (wz - pz) * k + (jy - jx) * mx * my - tau_p_frd_nm[2]
+        rx = jx * (wx - px) * k + self._jzy * my * mz - tx
+        ry = jy * (wy - py) * k + self._jxz * mz * mx - ty
+        rz = jz * (wz - pz) * k + self._jyx * mx * my - tz
         a = self._a
-        s1 = self._s1
-        s1[0] += a * (rx - s1[0])
-        s1[1] += a * (ry - s1[1])
-        s1[2] += a * (rz - s1[2])
+        sx, sy, sz = self._s1
+        sx += a * (rx - sx)
+        sy += a * (ry - sy)
+        sz += a * (rz - sz)
+        self._s1 = (sx, sy, sz)
         ox, oy, oz = self.tau_d_hat_frd_nm
-        self.tau_d_hat_frd_nm = (ox + a * (s1[0] - ox), oy + a * (s1[1] - oy), oz + a * (s1[2] - oz))
-        return self.tau_d_hat_frd_nm
+        self.tau_d_hat_frd_nm = tau = (ox + a * (sx - ox), oy + a * (sy - oy), oz + a * (sz - oz))
+        return tau

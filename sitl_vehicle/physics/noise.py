@@ -6,7 +6,8 @@ generated every ``NOISE_BLOCK_ROWS`` draws costs a list index. Sensors and turbu
 
 from __future__ import annotations
 
-from typing import Sequence
+import itertools
+from typing import Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -19,21 +20,23 @@ class NormalRows:
 
     ``seed`` is a ``numpy.random.SeedSequence`` or the entropy to build one from (an int or a
     sequence of ints), so two streams seeded with different spawn keys never overlap.
+
+    ``row()`` returns the next row (a list of ``cols`` floats). It is the ``__next__`` of an
+    ``itertools.chain`` over the blocks, a C call with no Python frame of its own: a block is
+    drawn when the previous one runs out (the first at the first ``row()``), the same draws in
+    the same order as a refill on demand.
     """
 
-    __slots__ = ("_rng", "_cols", "_rows", "_i")
+    __slots__ = ("_rng", "_cols", "row")
 
     def __init__(self, seed: np.random.SeedSequence | int | Sequence[int], cols: int) -> None:
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self._rng = np.random.Generator(np.random.PCG64(seq))
         self._cols = cols
-        self._rows: list[list[float]] = []
-        self._i = 0
+        self.row: Callable[[], list[float]] = itertools.chain.from_iterable(_blocks(self._rng, cols)).__next__
 
-    def row(self) -> list[float]:
-        i = self._i
-        if i >= len(self._rows):
-            self._rows = self._rng.standard_normal((NOISE_BLOCK_ROWS, self._cols)).tolist()
-            i = 0
-        self._i = i + 1
-        return self._rows[i]
+
+def _blocks(rng: np.random.Generator, cols: int) -> Iterator[list[list[float]]]:
+    """Blocks of NOISE_BLOCK_ROWS rows, drawn one at a time as they are asked for."""
+    while True:
+        yield rng.standard_normal((NOISE_BLOCK_ROWS, cols)).tolist()

@@ -39,6 +39,7 @@ class Imu:
     def __init__(self, params: VehicleParams, seed: int = 0) -> None:
         self.params = params
         self._noise = NormalRows([int(seed), 0x1A0], 12)
+        self._row = self._noise.row
         self.accel_bias_frd_m_s2 = [0.0, 0.0, 0.0]
         self.gyro_bias_frd_rad_s = [0.0, 0.0, 0.0]
         self._dt = -1.0
@@ -64,20 +65,20 @@ class Imu:
             self._c = self._coeffs(dt_s)
             self._dt = dt_s
         sa, sg, pa, qa, pg, qg = self._c
-        n = self._noise.row()
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._row()
         ba = self.accel_bias_frd_m_s2
         bg = self.gyro_bias_frd_rad_s
-        ba[0] = pa * ba[0] + qa * n[6]
-        ba[1] = pa * ba[1] + qa * n[7]
-        ba[2] = pa * ba[2] + qa * n[8]
-        bg[0] = pg * bg[0] + qg * n[9]
-        bg[1] = pg * bg[1] + qg * n[10]
-        bg[2] = pg * bg[2] + qg * n[11]
-        f = specific_force_frd_m_s2
-        w = rate_frd_rad_s
+        ba[0] = a0 = pa * ba[0] + qa * n6
+        ba[1] = a1 = pa * ba[1] + qa * n7
+        ba[2] = a2 = pa * ba[2] + qa * n8
+        bg[0] = g0 = pg * bg[0] + qg * n9
+        bg[1] = g1 = pg * bg[1] + qg * n10
+        bg[2] = g2 = pg * bg[2] + qg * n11
+        f0, f1, f2 = specific_force_frd_m_s2
+        w0, w1, w2 = rate_frd_rad_s
         return (
-            (f[0] + ba[0] + sa * n[0], f[1] + ba[1] + sa * n[1], f[2] + ba[2] + sa * n[2]),
-            (w[0] + bg[0] + sg * n[3], w[1] + bg[1] + sg * n[4], w[2] + bg[2] + sg * n[5]),
+            (f0 + a0 + sa * n0, f1 + a1 + sa * n1, f2 + a2 + sa * n2),
+            (w0 + g0 + sg * n3, w1 + g1 + sg * n4, w2 + g2 + sg * n5),
         )
 
 
@@ -123,6 +124,7 @@ class RotorVibration:
         self._sin = [math.sin(v) for v in self.phase_rad]
         self._sin_n = [math.sin(self._blades * v) for v in self.phase_rad]
         self._noise = NormalRows([int(seed), 0x71B1], 3)
+        self._row = self._noise.row
         self._dt = -1.0
 
     def _coeffs(self, dt_s: float) -> None:
@@ -142,9 +144,11 @@ class RotorVibration:
         ax = ay = az = 0.0
         total_n = 0.0
         n = self._blades
+        two_blades = n == 2
         ph, cs, sn, snn = self.phase_rad, self._cos, self._sin, self._sin_n
         cdp, k1, k2 = self._dphi_per_rt, self._k1, self._k2
         cos, sin = math.cos, math.sin
+        wrap, neg_wrap = PHASE_WRAP_RAD, -PHASE_WRAP_RAD
         for i in (0, 1, 2, 3):
             t = motor_thrust_n[i]
             if t <= 0.0:
@@ -152,11 +156,11 @@ class RotorVibration:
             total_n += t
             rt = t ** 0.5
             phi = ph[i] + cdp[i] * rt
-            if phi > PHASE_WRAP_RAD or phi < -PHASE_WRAP_RAD:
+            if phi > wrap or phi < neg_wrap:
                 phi = math.fmod(phi, TWO_PI)
             c1 = cos(phi)
             s1 = sin(phi)
-            sn1 = 2.0 * s1 * c1 if n == 2 else sin(n * phi)
+            sn1 = 2.0 * s1 * c1 if two_blades else sin(n * phi)
             a1 = k1[i] * rt
             ax += a1 * (s1 - sn[i])
             ay += a1 * (cs[i] - c1)
@@ -167,10 +171,10 @@ class RotorVibration:
             snn[i] = sn1
         if total_n > 0.0:
             sb = self._nb_per_n * total_n * self._inv_sqrt_dt
-            r = self._noise.row()
-            ax += sb * r[0]
-            ay += sb * r[1]
-            az += sb * r[2]
+            r0, r1, r2 = self._row()
+            ax += sb * r0
+            ay += sb * r1
+            az += sb * r2
         return (ax, ay, az)
 
 
@@ -185,6 +189,7 @@ class MocapPose:
         self.rate_hz = params.mocap_rate_hz
         self.period_s = 1.0 / params.mocap_rate_hz
         self._noise = NormalRows([int(seed), 0x30CA], 6)
+        self._row = self._noise.row
         self._sp = params.mocap_pos_noise_m
         self._sa = math.radians(params.mocap_att_noise_deg)
         self._next_t_s = 0.0
@@ -198,10 +203,11 @@ class MocapPose:
 
     def sample(self, t_s: float, pos_ned_m: Sequence[float], q_wxyz: Sequence[float]) -> tuple[Vec3, Quat]:
         """A noisy pose (pos_ned_m, q_wxyz) of the true pose at t_s."""
-        n = self._noise.row()
+        n0, n1, n2, n3, n4, n5 = self._row()
         sp, sa = self._sp, self._sa
-        pos = (pos_ned_m[0] + sp * n[0], pos_ned_m[1] + sp * n[1], pos_ned_m[2] + sp * n[2])
-        ex, ey, ez = sa * n[3], sa * n[4], sa * n[5]
+        px, py, pz = pos_ned_m
+        pos = (px + sp * n0, py + sp * n1, pz + sp * n2)
+        ex, ey, ez = sa * n3, sa * n4, sa * n5
         ang = math.sqrt(ex * ex + ey * ey + ez * ez)
         if ang > 1e-12:
             s = math.sin(0.5 * ang) / ang

@@ -241,6 +241,7 @@ class RoundJet(_Advancing):
         self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
         self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 3)
+        self._row = self._noise.row
         r0 = self._noise.row()
         self._n = [r0[0], r0[1], r0[2]]   # start in the stationary distribution
         self._ou_cache: tuple[float, float, float] = (-1.0, 0.0, 0.0)
@@ -458,18 +459,21 @@ class RoundJet(_Advancing):
             acc[i + 2] += u * gz
 
     def advance(self, t_s: float, dt_s: float) -> None:
-        if not self._claim(t_s, dt_s):
+        # _claim inlined (the hot path): a second call for the interval just advanced is a no-op
+        t_end = t_s + dt_s
+        if dt_s <= 0.0 or abs(t_end - self._t_state_s) < 1e-9:
             return
+        self._t_state_s = t_end
         dt_c, a, b = self._ou_cache
         if dt_c != dt_s:
             a = math.exp(-dt_s / self.turbulence_time_scale_s)
             b = math.sqrt(1.0 - a * a)
             self._ou_cache = (dt_s, a, b)
-        w = self._noise.row()
+        w0, w1, w2 = self._row()
         n = self._n
-        n[0] = a * n[0] + b * w[0]
-        n[1] = a * n[1] + b * w[1]
-        n[2] = a * n[2] + b * w[2]
+        n[0] = a * n[0] + b * w0
+        n[1] = a * n[1] + b * w1
+        n[2] = a * n[2] + b * w2
 
 
 class DrydenWind(_Advancing):
