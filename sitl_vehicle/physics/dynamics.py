@@ -90,16 +90,28 @@ class Quadrotor:
         self._inv_k_eta = 1.0 / p.rotor_thrust_coeff_n_s2_rad2
         self._kd = p.rotor_drag_coeff_kg_rad
         self._kz = p.rotor_inflow_coeff_kg_rad
+        self._neg_kd = -self._kd            # -k_d and -k_z as the force expressions negate them
+        self._neg_kz = -self._kz
         half_rho_cd = 0.5 * world.air_density_kg_m3 * p.body_drag_coeff
         self._cda = tuple(half_rho_cd * a for a in p.body_area_frd_m2)
         self._tau_m = p.motor_time_constant_s
         self._alpha_dt = -1.0
         self._alpha = 0.0
         self._beta = 1.0
+        self._hdt2 = 0.0
         wind = world.wind
         self._wind_flat = getattr(wind, "velocities_flat", None)
         self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
         self._wind_one = wind.velocity_ned_m_s
+        self._wind_at = self._wind_flat if self._wind_flat is not None else self._wind_points
+
+    def _wind_points(self, t_s: float, flat: Sequence[float]) -> list[float]:
+        """The wind at the points ``flat`` (x0, y0, z0, x1, ...) from a field without
+        ``velocities_flat``: its batch call, else one point at a time; flat like velocities_flat."""
+        pts = [tuple(flat[i:i + 3]) for i in range(0, len(flat), 3)]
+        batch = self._wind_batch
+        vs = batch(t_s, pts) if batch is not None else [self._wind_one(t_s, p_) for p_ in pts]
+        return [c for v in vs for c in (v[0], v[1], v[2])]
 
     # ------------------------------------------------------------------------------------------
     def step(self, t_s: float, dt_s: float, motor_cmd_n: Sequence[float]) -> StepInfo:
@@ -120,25 +132,27 @@ class Quadrotor:
         c2 = 0.0 if not c2 > 0.0 else (tmax if c2 > tmax else c2)
         c3 = 0.0 if not c3 > 0.0 else (tmax if c3 > tmax else c3)
         c4 = 0.0 if not c4 > 0.0 else (tmax if c4 > tmax else c4)
-        cmd = (c1, c2, c3, c4)
         if dt_s <= MAX_SUBSTEP_S:
-            info = self._substep(t_s, dt_s, cmd)
+            info = self._substep(t_s, dt_s, c1, c2, c3, c4)
         else:
-            # Several substeps: the step's figures are their means (an IMU integrates over its
-            # whole sample period, so a touchdown in the first substep stays in the sample).
-            n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
-            h = dt_s / n
-            infos = [self._substep(t_s + k * h, h, cmd) for k in range(n)]
-            info = infos[-1] if n == 1 else StepInfo(
-                tuple(sum(i.specific_force_frd_m_s2[j] for i in infos) / n for j in range(3)),
-                tuple(sum(i.true_force_ned_n[j] for i in infos) / n for j in range(3)),
-                tuple(sum(i.true_torque_frd_nm[j] for i in infos) / n for j in range(3)),
-                infos[-1].on_ground,
-                tuple(sum(i.motor_thrust_mean_n[j] for i in infos) / n for j in range(4)))
+            info = self._substeps(t_s, dt_s, c1, c2, c3, c4)
         self.last_info = info
         return info
 
-    def _substep(self, t_s: float, dt: float, cmd: tuple[float, float, float, float]) -> StepInfo:
+    def _substeps(self, t_s: float, dt_s: float, c1: float, c2: float, c3: float, c4: float) -> StepInfo:
+        """Several substeps: the step's figures are their means (an IMU integrates over its
+        whole sample period, so a touchdown in the first substep stays in the sample)."""
+        n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
+        h = dt_s / n
+        infos = [self._substep(t_s + k * h, h, c1, c2, c3, c4) for k in range(n)]
+        return infos[-1] if n == 1 else StepInfo(
+            tuple(sum(i.specific_force_frd_m_s2[j] for i in infos) / n for j in range(3)),
+            tuple(sum(i.true_force_ned_n[j] for i in infos) / n for j in range(3)),
+            tuple(sum(i.true_torque_frd_nm[j] for i in infos) / n for j in range(3)),
+            infos[-1].on_ground,
+            tuple(sum(i.motor_thrust_mean_n[j] for i in infos) / n for j in range(4)))
+
+    def _substep(self, t_s: float, dt: float, c1: float, c2: float, c3: float, c4: float) -> StepInfo:
         pos = self.pos_ned_m
         vel = self.vel_ned_m_s
         q = self.q_wxyz
@@ -166,29 +180,18 @@ class Quadrotor:
             px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4,
             px, py, pz,
         )
-        flat = self._wind_flat
-        if flat is not None:
-            (w1x, w1y, w1z, w2x, w2y, w2z, w3x, w3y, w3z, w4x, w4y, w4z,
-             w5x, w5y, w5z) = flat(t_s, pts)
-        else:
-            batch = self._wind_batch
-            if batch is not None:
-                w1, w2, w3, w4, w5 = batch(t_s, [pts[i:i + 3] for i in range(0, 15, 3)])
-            else:
-                one = self._wind_one
-                w1, w2, w3, w4, w5 = [one(t_s, pts[i:i + 3]) for i in range(0, 15, 3)]
-            (w1x, w1y, w1z), (w2x, w2y, w2z), (w3x, w3y, w3z), (w4x, w4y, w4z), (w5x, w5y, w5z) = (
-                w1, w2, w3, w4, w5)
+        (w1x, w1y, w1z, w2x, w2y, w2z, w3x, w3y, w3z, w4x, w4y, w4z,
+         w5x, w5y, w5z) = self._wind_at(t_s, pts)
 
-        kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
+        neg_kd, neg_kz, inv_k_eta = self._neg_kd, self._neg_kz, self._inv_k_eta
         # Motors: exact first-order lag; forces use the exact mean thrust over the step.
         if dt != self._alpha_dt:
             self._alpha = 1.0 - math.exp(-dt / self._tau_m)
             self._beta = self._alpha * self._tau_m / dt
+            self._hdt2 = 0.5 * dt * dt
             self._alpha_dt = dt
         a = self._alpha
         b = self._beta
-        c1, c2, c3, c4 = cmd
         e1, e2, e3, e4 = thr
         thr[0] = e1 + a * (c1 - e1)
         thr[1] = e2 + a * (c2 - e2)
@@ -207,25 +210,25 @@ class Quadrotor:
         # Air velocity relative to each rotor in FRD: R^T (v - w_i) + omega x r_i; then
         # F_i = -W_i (k_d b_x, k_d b_y, k_z b_z).
         dx_, dy_, dz_ = vx - w1x, vy - w1y, vz - w1z
-        k = -kd * o1
+        k = neg_kd * o1
         f1x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az1 - wz * ay1)
         f1y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax1 - wx * az1)
-        f1z = -kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
+        f1z = neg_kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
         dx_, dy_, dz_ = vx - w2x, vy - w2y, vz - w2z
-        k = -kd * o2
+        k = neg_kd * o2
         f2x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az2 - wz * ay2)
         f2y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax2 - wx * az2)
-        f2z = -kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
+        f2z = neg_kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
         dx_, dy_, dz_ = vx - w3x, vy - w3y, vz - w3z
-        k = -kd * o3
+        k = neg_kd * o3
         f3x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az3 - wz * ay3)
         f3y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax3 - wx * az3)
-        f3z = -kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
+        f3z = neg_kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
         dx_, dy_, dz_ = vx - w4x, vy - w4y, vz - w4z
-        k = -kd * o4
+        k = neg_kd * o4
         f4x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az4 - wz * ay4)
         f4y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax4 - wx * az4)
-        f4z = -kz * o4 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay4 - wy * ax4)
+        f4z = neg_kz * o4 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay4 - wy * ax4)
         fx = f1x + f2x + f3x + f4x
         fy = f1y + f2y + f3y + f4y
         fz = f1z + f2z + f3z + f4z
@@ -290,7 +293,7 @@ class Quadrotor:
         inv = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
 
         # Position/velocity: exact for the constant acceleration over the step.
-        hdt2 = 0.5 * dt * dt
+        hdt2 = self._hdt2
         npz = pz + vz * dt + acz * hdt2
 
         if npz >= 0.0:

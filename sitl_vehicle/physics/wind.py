@@ -124,6 +124,17 @@ class _Advancing:
 
 # ---- components -----------------------------------------------------------------------------
 
+def _add_uniform(v0: float, v1: float, v2: float, size: int, acc: list[float] | None) -> list[float]:
+    """acc (None: zeros) plus (v0, v1, v2) at each of size / 3 points (add_velocities_flat)."""
+    if acc is None:
+        return [0.0 + v0, 0.0 + v1, 0.0 + v2] * (size // 3)
+    for i in range(0, size, 3):
+        acc[i] += v0
+        acc[i + 1] += v1
+        acc[i + 2] += v2
+    return acc
+
+
 class UniformWind:
     """The same velocity everywhere: velocity_ned_m_s * s(t)."""
 
@@ -142,15 +153,13 @@ class UniformWind:
         v = [s * u0, s * u1, s * u2]
         return [list(v) for _ in points]
 
-    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
-        """Add the velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc`` (same layout)."""
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float],
+                            acc: list[float] | None) -> list[float]:
+        """Add the velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc`` (same layout;
+        None: a sum that starts at 0.0) and return it."""
         s = self.time_profile.scale(t_s)
         u0, u1, u2 = self.velocity
-        v0, v1, v2 = s * u0, s * u1, s * u2
-        for i in range(0, len(flat), 3):
-            acc[i] += v0
-            acc[i + 1] += v1
-            acc[i + 2] += v2
+        return _add_uniform(s * u0, s * u1, s * u2, len(flat), acc)
 
     def advance(self, t_s: float, dt_s: float) -> None:
         return None
@@ -238,6 +247,10 @@ class RoundJet(_Advancing):
             others = [self.direction[j] for j in (0, 1, 2) if j != i]
             if abs(self.direction[i]) == 1.0 and all(v == 0.0 and math.copysign(1.0, v) > 0.0 for v in others):
                 self._axis = i
+                self._axis_positive = self.direction[i] > 0.0
+                self._axis_centre = tuple(self.exit_center[j] for j in (i, *(k for k in (0, 1, 2) if k != i)))
+        self._exit_radius_m = 0.5 * self.exit_diameter_m
+        self._far_k = self.exit_speed_m_s * JET_DECAY_CONSTANT_B * self.exit_diameter_m
         self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
         self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 3)
@@ -378,85 +391,119 @@ class RoundJet(_Advancing):
             out.append([u * gx, u * gy, u * gz])
         return out
 
-    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float],
+                            acc: list[float] | None) -> list[float]:
         """Hot path of the vehicle step: add this jet's velocity at the points
-        ``flat = (x0, y0, z0, x1, y1, z1, ...)`` (NED, m) to ``acc`` (same layout, m/s).
+        ``flat = (x0, y0, z0, x1, y1, z1, ...)`` (NED, m) to ``acc`` (same layout, m/s; None:
+        a sum that starts at 0.0) and return it.
 
-        The same arithmetic as ``velocities_ned_m_s``, hence the same bits in the sum, with the
-        work that does not change a bit left out: points behind the exit add nothing (acc + 0.0
-        is acc: a sum that starts at +0.0 is never -0.0); a constant time profile (s = 1) is
-        not multiplied in; for a jet along a world axis (``_axis``) x and r drop the terms
-        that are exact zeros (x = +-p_axis, r = the hypotenuse of the two other coordinates).
+        The same arithmetic as ``velocities_ned_m_s``, hence the same bits in the sum (see
+        ``_speed``); a constant time profile (s = 1) is not multiplied in. The vehicle's five
+        points are unrolled (a loop costs more than the arithmetic it repeats).
         """
         tp = self.time_profile
         s = 1.0 if tp.kind == "constant" else tp.scale(t_s)
-        scaled = s != 1.0
-        cx, cy, cz = self.exit_center
         dx, dy, dz = self.direction
         ti = self.turbulence_intensity
-        n = self._n
-        gx, gy, gz = dx + ti * n[0], dy + ti * n[1], dz + ti * n[2]
-        blocked = self._block_len_rad > 0.0
-        xp = self.core_length_m
-        U0 = self.exit_speed_m_s
-        R = 0.5 * self.exit_diameter_m
-        bp = self.core_end_half_width_m
-        x0 = self.virtual_origin_m
-        far_k = U0 * JET_DECAY_CONSTANT_B * self.exit_diameter_m
-        spread = JET_SPREAD_RATE
-        neg_ln2 = _NEG_LN2
-        exp = math.exp
-        sqrt = math.sqrt
-        axis = self._axis
-        sign = (dx, dy, dz)[axis] if axis >= 0 else 0.0
-        for i in range(0, len(flat), 3):
-            px, py, pz = flat[i] - cx, flat[i + 1] - cy, flat[i + 2] - cz
-            if axis == 0:
-                x = px if sign > 0.0 else -px
-                if x <= 0.0:
-                    continue
-                rx, ry, rz = 0.0, py, pz
-                r = sqrt(py * py + pz * pz)
-            elif axis == 2:
-                x = pz if sign > 0.0 else -pz
-                if x <= 0.0:
-                    continue
-                rx, ry, rz = px, py, 0.0
-                r = sqrt(px * px + py * py)
-            elif axis == 1:
-                x = py if sign > 0.0 else -py
-                if x <= 0.0:
-                    continue
-                rx, ry, rz = px, 0.0, pz
-                r = sqrt(px * px + pz * pz)
-            else:
-                x = px * dx + py * dy + pz * dz
-                if x <= 0.0:
-                    continue
-                rx, ry, rz = px - x * dx, py - x * dy, pz - x * dz
-                r = sqrt(rx * rx + ry * ry + rz * rz)
-            if x < xp:
-                sx = x / xp
-                r_core = R * (1.0 - sx)
-                if r <= r_core:
-                    u = U0
-                else:
-                    q = (r - r_core) / (sx * bp)
-                    u = U0 * exp(neg_ln2 * q * q)
-            else:
-                xv = x - x0
-                q = r / (spread * xv)
-                u = far_k / xv * exp(neg_ln2 * q * q)
-            if blocked and u > 1e-12:
-                e1 = self.angle_ref_e1
-                e2 = self.angle_ref_e2
-                ang = math.atan2(rx * e2[0] + ry * e2[1] + rz * e2[2], rx * e1[0] + ry * e1[1] + rz * e1[2])
-                u *= self._open_factor(x, r, ang)
-            if scaled:
-                u *= s
+        n0, n1, n2 = self._n
+        gx, gy, gz = dx + ti * n0, dy + ti * n1, dz + ti * n2
+        speed = self._speed
+        if len(flat) == 15:
+            x1, y1, z1, x2, y2, z2, x3, y3, z3, x4, y4, z4, x5, y5, z5 = flat
+            u1 = speed(x1, y1, z1)
+            u2 = speed(x2, y2, z2)
+            u3 = speed(x3, y3, z3)
+            u4 = speed(x4, y4, z4)
+            u5 = speed(x5, y5, z5)
+            if s != 1.0:
+                u1 *= s
+                u2 *= s
+                u3 *= s
+                u4 *= s
+                u5 *= s
+            if acc is None:
+                return [0.0 + u1 * gx, 0.0 + u1 * gy, 0.0 + u1 * gz, 0.0 + u2 * gx, 0.0 + u2 * gy, 0.0 + u2 * gz,
+                        0.0 + u3 * gx, 0.0 + u3 * gy, 0.0 + u3 * gz, 0.0 + u4 * gx, 0.0 + u4 * gy, 0.0 + u4 * gz,
+                        0.0 + u5 * gx, 0.0 + u5 * gy, 0.0 + u5 * gz]
+            us = [u1, u2, u3, u4, u5]
+        else:
+            us = []
+            for i in range(0, len(flat), 3):
+                u = speed(flat[i], flat[i + 1], flat[i + 2])
+                us.append(u * s if s != 1.0 else u)
+        if acc is None:
+            acc = [0.0] * len(flat)
+        i = 0
+        for u in us:
             acc[i] += u * gx
             acc[i + 1] += u * gy
             acc[i + 2] += u * gz
+            i += 3
+        return acc
+
+    def _speed(self, fx: float, fy: float, fz: float) -> float:
+        """Mean speed (m/s, before the time profile, blocked sector included) at the world point
+        (fx, fy, fz), 0.0 behind the exit: the arithmetic of ``velocities_ned_m_s``.
+
+        A point behind the exit gets 0.0, where velocities_ned_m_s gives the zero vector: in a
+        sum from 0.0 both leave the sum as it is (0.0 + 0.0 * g is 0.0; a sum that starts at
+        +0.0 is never -0.0). For a jet along a world axis (``_axis``) x is +-(p - c) on that axis
+        and r the root of the squares of the two others: the terms left out are exact zeros
+        (p * 0.0 added to a non-zero x, x * 0.0 subtracted, 0.0 * 0.0 added to a square).
+        """
+        axis = self._axis
+        if axis == 0:
+            ca, cb, cc = self._axis_centre
+            x = fx - ca if self._axis_positive else ca - fx
+            if x <= 0.0:
+                return 0.0
+            rx, ry, rz = 0.0, fy - cb, fz - cc
+            r = math.sqrt(ry * ry + rz * rz)
+        elif axis == 2:
+            ca, cb, cc = self._axis_centre
+            x = fz - ca if self._axis_positive else ca - fz
+            if x <= 0.0:
+                return 0.0
+            rx, ry, rz = fx - cb, fy - cc, 0.0
+            r = math.sqrt(rx * rx + ry * ry)
+        elif axis == 1:
+            ca, cb, cc = self._axis_centre
+            x = fy - ca if self._axis_positive else ca - fy
+            if x <= 0.0:
+                return 0.0
+            rx, ry, rz = fx - cb, 0.0, fz - cc
+            r = math.sqrt(rx * rx + rz * rz)
+        else:
+            cx, cy, cz = self.exit_center
+            dx, dy, dz = self.direction
+            px, py, pz = fx - cx, fy - cy, fz - cz
+            x = px * dx + py * dy + pz * dz
+            if x <= 0.0:
+                return 0.0
+            rx, ry, rz = px - x * dx, py - x * dy, pz - x * dz
+            r = math.sqrt(rx * rx + ry * ry + rz * rz)
+        xp = self.core_length_m
+        if x < xp:
+            sx = x / xp
+            r_core = self._exit_radius_m * (1.0 - sx)
+            if r <= r_core:
+                u = self.exit_speed_m_s
+            else:
+                q = (r - r_core) / (sx * self.core_end_half_width_m)
+                u = self.exit_speed_m_s * math.exp(_NEG_LN2 * q * q)
+        else:
+            xv = x - self.virtual_origin_m
+            q = r / (JET_SPREAD_RATE * xv)
+            u = self._far_k / xv * math.exp(_NEG_LN2 * q * q)
+        if self._block_len_rad > 0.0 and u > 1e-12:
+            u *= self._open_factor(x, r, self._angle(rx, ry, rz))
+        return u
+
+    def _angle(self, rx: float, ry: float, rz: float) -> float:
+        """Angle (rad) about the axis of the offset (rx, ry, rz) from it, from the reference e1."""
+        e1 = self.angle_ref_e1
+        e2 = self.angle_ref_e2
+        return math.atan2(rx * e2[0] + ry * e2[1] + rz * e2[2], rx * e1[0] + ry * e1[1] + rz * e1[2])
 
     def advance(self, t_s: float, dt_s: float) -> None:
         # _claim inlined (the hot path): a second call for the interval just advanced is a no-op
@@ -626,13 +673,12 @@ class DrydenWind(_Advancing):
         v = self.velocity_ned_m_s(t_s, (0.0, 0.0, 0.0))
         return [[v[0], v[1], v[2]] for _ in points]
 
-    def add_velocities_flat(self, t_s: float, flat: Sequence[float], acc: list[float]) -> None:
-        """Add the (uniform) velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc``."""
+    def add_velocities_flat(self, t_s: float, flat: Sequence[float],
+                            acc: list[float] | None) -> list[float]:
+        """Add the (uniform) velocity at the points ``flat`` (x0, y0, z0, x1, ...) to ``acc``
+        (None: a sum that starts at 0.0) and return it."""
         v0, v1, v2 = self.velocity_ned_m_s(t_s, (0.0, 0.0, 0.0))
-        for i in range(0, len(flat), 3):
-            acc[i] += v0
-            acc[i + 1] += v1
-            acc[i + 2] += v2
+        return _add_uniform(v0, v1, v2, len(flat), acc)
 
     def advance(self, t_s: float, dt_s: float) -> None:
         if not self._claim(t_s, dt_s):
@@ -649,6 +695,21 @@ class DrydenWind(_Advancing):
         x[3] = c[11] * x3 + c[12] * x4 + c[15] * w[3]
         x[4] = c[13] * x3 + c[14] * x4 + c[16] * w[3] + c[17] * w[4]
         self._update_gust()
+
+
+def _add_component(c: Any, t_s: float, flat: Sequence[float], acc: list[float] | None) -> list[float]:
+    """WindSum.velocities_flat for a component without add_velocities_flat: its batch call
+    (else one point at a time), added point by point to acc (None: zeros)."""
+    if acc is None:
+        acc = [0.0] * len(flat)
+    batch = getattr(c, "velocities_ned_m_s", None)
+    pts = [tuple(flat[i:i + 3]) for i in range(0, len(flat), 3)]
+    vs = batch(t_s, pts) if batch is not None else [c.velocity_ned_m_s(t_s, p) for p in pts]
+    for j, v in enumerate(vs):
+        acc[3 * j] += v[0]
+        acc[3 * j + 1] += v[1]
+        acc[3 * j + 2] += v[2]
+    return acc
 
 
 class WindSum:
@@ -682,20 +743,11 @@ class WindSum:
         flat list (vx0, vy0, vz0, vx1, ...), m/s: the same numbers as velocities_ned_m_s (each
         component added in turn to a sum that starts at 0.0), without a list per point (the
         vehicle step's hot path)."""
-        acc = [0.0] * len(flat)
+        acc = None
         for c in self.components:
             add = getattr(c, "add_velocities_flat", None)
-            if add is not None:
-                add(t_s, flat, acc)
-                continue
-            batch = getattr(c, "velocities_ned_m_s", None)
-            pts = [flat[i:i + 3] for i in range(0, len(flat), 3)]
-            vs = batch(t_s, pts) if batch is not None else [c.velocity_ned_m_s(t_s, p) for p in pts]
-            for j, v in enumerate(vs):
-                acc[3 * j] += v[0]
-                acc[3 * j + 1] += v[1]
-                acc[3 * j + 2] += v[2]
-        return acc
+            acc = add(t_s, flat, acc) if add is not None else _add_component(c, t_s, flat, acc)
+        return [0.0] * len(flat) if acc is None else acc
 
     def advance(self, t_s: float, dt_s: float) -> None:
         for c in self.components:
