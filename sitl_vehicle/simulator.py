@@ -388,8 +388,9 @@ class Simulator:
         f = info.specific_force_frd_m_s2
         vib = self._vibration
         if vib is not None:
-            v = vib.sample(dt, info.motor_thrust_mean_n)
-            f = (f[0] + v[0], f[1] + v[1], f[2] + v[2])
+            vx, vy, vz = vib.sample(dt, info.motor_thrust_mean_n)
+            fx, fy, fz = f
+            f = (fx + vx, fy + vy, fz + vz)
         self._accel, self._gyro = accel, gyro = self._imu_sample(t, dt, f, d.rate_frd_rad_s)
         self._imu_t_s = t
         self._on_ground = on_ground = info.on_ground

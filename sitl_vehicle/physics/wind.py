@@ -13,6 +13,7 @@ asks for its four rotors and its centre every 2 ms); plain floats and the math m
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -717,6 +718,8 @@ class WindSum:
 
     def __init__(self, components: Sequence[Any] = ()) -> None:
         self.components = tuple(components)
+        self._adders_of: tuple | None = None
+        self._adders: tuple = ()
 
     def velocity_ned_m_s(self, t_s: float, pos_ned_m: Sequence[float]) -> Vec3:
         x = y = z = 0.0
@@ -743,10 +746,14 @@ class WindSum:
         flat list (vx0, vy0, vz0, vx1, ...), m/s: the same numbers as velocities_ned_m_s (each
         component added in turn to a sum that starts at 0.0), without a list per point (the
         vehicle step's hot path)."""
+        comps = self.components
+        if self._adders_of is not comps:      # bound once per components tuple
+            self._adders = tuple(getattr(c, "add_velocities_flat", None) or functools.partial(_add_component, c)
+                                 for c in comps)
+            self._adders_of = comps
         acc = None
-        for c in self.components:
-            add = getattr(c, "add_velocities_flat", None)
-            acc = add(t_s, flat, acc) if add is not None else _add_component(c, t_s, flat, acc)
+        for add in self._adders:
+            acc = add(t_s, flat, acc)
         return [0.0] * len(flat) if acc is None else acc
 
     def advance(self, t_s: float, dt_s: float) -> None:
