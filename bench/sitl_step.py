@@ -3,7 +3,8 @@
 The vehicle hovers in OFFBOARD on the jet world at the edge of the jet (the worst case for the
 wind model: every rotor sits in the shear layer), held there by a 50 Hz PD loop that stands in
 for the ground station and is not timed. Prints the median over many steps, a breakdown per
-part (each part replayed alone on the recorded inputs) and the real-time factor 2000 us / cost.
+part (each part replayed alone on the recorded inputs), the real-time factor 2000 us / cost and
+the machine's load average before and after (the machine may be shared).
 
     python bench/sitl_step.py [--steps N] [--world NAME] [--profile]
 """
@@ -13,6 +14,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import math
+import os
 import platform
 import pstats
 import statistics
@@ -22,12 +24,12 @@ import time
 from sitl_vehicle.autopilot.quat import quat_from_thrust_dir_yaw
 from sitl_vehicle.params import load_params
 from sitl_vehicle.physics.dynamics import Quadrotor
-from sitl_vehicle.physics.sensors import Imu, MocapPose
+from sitl_vehicle.physics.sensors import Imu, MocapPose, RotorVibration
 from sitl_vehicle.physics.wind import load_world
 from sitl_vehicle.simulator import Simulator
 
 HOVER_NED_M = (0.0, -0.12, -1.0)   # 0.30 m downstream of the exit, in the jet's shear layer
-TARGET_US = 40.0
+TARGET_US = 20.0
 
 
 def _cpu_model() -> str:
@@ -111,9 +113,10 @@ def replay_parts(world_name: str, seed: int, cmds, states) -> dict[str, float]:
     quad = Quadrotor(params, world)
     clock = time.perf_counter_ns
     dt = Simulator.DT_S
-    phys, wind, imu_c, mocap_c = [], [], [], []
+    phys, wind, imu_c, mocap_c, vib_c = [], [], [], [], []
     imu = Imu(params, seed)
     mocap = MocapPose(params, seed)
+    vib = RotorVibration(params, seed) if params.imu_vibration_enabled else None
     sf = (0.0, 0.0, -params.gravity_m_s2)
     for k, (cmd, (pos, vel, q, rate, thr, t)) in enumerate(zip(cmds, states)):
         quad.pos_ned_m[:] = pos
@@ -131,16 +134,23 @@ def replay_parts(world_name: str, seed: int, cmds, states) -> dict[str, float]:
         wind.append((t1 - t0) * 1e-3)
         phys.append((t2 - t1) * 1e-3)
         imu_c.append((t3 - t2) * 1e-3)
+        if vib is not None:
+            t5 = clock()
+            vib.sample(dt, info.motor_thrust_mean_n)
+            vib_c.append((clock() - t5) * 1e-3)
         if k % 5 in (0, 2):       # 2 mocap samples per 5 steps
             t4 = clock()
             mocap.sample(t, pos, q)
             mocap_c.append((clock() - t4) * 1e-3)
-    return {
+    parts = {
         "wind advance": min(block_medians(wind, 500)),
         "dynamics (incl. wind at 5 points)": min(block_medians(phys, 500)),
         "IMU sample": min(block_medians(imu_c, 500)),
         "mocap sample (x 0.4)": 0.4 * min(block_medians(mocap_c, 500)),
     }
+    if vib_c:
+        parts["rotor vibration sample"] = min(block_medians(vib_c, 500))
+    return parts
 
 
 def main() -> None:
@@ -151,6 +161,7 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true", help="also print a cProfile of the steps")
     args = ap.parse_args()
 
+    load_before = os.getloadavg()
     sim = fly_to_hover(args.world, args.seed)
     costs = time_steps(sim, args.steps)
     blocks = block_medians(costs)
@@ -161,7 +172,10 @@ def main() -> None:
     s = sim.snapshot()
     err = math.dist(s.true_pos_ned_m, HOVER_NED_M)
 
-    print(f"machine: {_cpu_model()}, Python {platform.python_version()} ({platform.python_implementation()})")
+    load_after = os.getloadavg()
+    print(f"machine: {_cpu_model()}, {os.cpu_count()} CPUs, Python {platform.python_version()} "
+          f"({platform.python_implementation()}); load average {load_before[0]:.2f} before, "
+          f"{load_after[0]:.2f} after")
     print(f"world {args.world}, hovering in OFFBOARD at {HOVER_NED_M} (error at the end {err * 100:.1f} cm), "
           f"{args.steps} steps")
     print(f"step cost: {total:.1f} us (smallest median of {len(blocks)} blocks of 1000 steps; "
