@@ -206,7 +206,8 @@ class Simulator:
         self._rate_sp: Vec3 = (0.0, 0.0, 0.0)
         self._collective_n = 0.0
         self._hold_epoch = -1
-        self._bind_hot_path()
+        self._dt = self.DT_S     # an instance attribute: a class attribute read through self is slower
+        self._wind = world.wind
 
     # ---- inputs -----------------------------------------------------------------------------
     def set_attitude_target(self, q_wxyz: Sequence[float] | None, thrust_norm: float,
@@ -356,32 +357,15 @@ class Simulator:
         )
 
     # ---- the 500 Hz step --------------------------------------------------------------------
-    def _bind_hot_path(self) -> None:
-        """Bound methods of the parts, looked up once (the step is the hot path)."""
-        self._wind_advance = self.world.wind.advance
-        self._dyn_step = self.dynamics.step
-        self._imu_sample = self._imu.sample
-        self._mocap_sample = self._mocap.sample
-        self._est_predict = self._est.predict
-        self._est_correct = self._est.correct
-        self._motor_update = self._motor_model.update
-        self._prop_torque = self._mixer.torque
-        self._mix = self._mixer.mix
-        self._obs_update = self._observer.update
-        self._land_update = self._land.update
-        self._cmdr_update = self._commander.update
-        self._rate_setpoint = self._att.rate_setpoint
-        self._torque_setpoint = self._rates.torque_setpoint
-
     def step(self) -> None:
         """Advance one 2 ms step (see the module docstring for the order)."""
-        dt = self.DT_S
+        dt = self._dt
         k = self._step_index
         t0 = k * dt
-        self._wind_advance(t0, dt)
+        self._wind.advance(t0, dt)
         d = self.dynamics
         cmd = self._motor_cmd
-        info = self._dyn_step(t0, dt, cmd)
+        info = d.step(t0, dt, cmd)
         k += 1
         self._step_index = k
         self.t_s = t = k * dt
@@ -391,34 +375,34 @@ class Simulator:
             vx, vy, vz = vib.sample(dt, info.motor_thrust_mean_n)
             fx, fy, fz = f
             f = (fx + vx, fy + vy, fz + vz)
-        self._accel, self._gyro = accel, gyro = self._imu_sample(t, dt, f, d.rate_frd_rad_s)
+        self._accel, self._gyro = accel, gyro = self._imu.sample(t, dt, f, d.rate_frd_rad_s)
         self._imu_t_s = t
         self._on_ground = on_ground = info.on_ground
         self._true_fd = info.true_force_ned_n
         self._true_torque = info.true_torque_frd_nm
         est = self._est
-        self._est_predict(gyro, accel)
+        est.predict(gyro, accel)
         phase = self._mocap_phase + self._mocap_per_step
         if phase >= 1.0 - 1e-9:
             phase -= 1.0
-            pose_pos, pose_q = self._mocap_sample(t, d.pos_ned_m, d.q_wxyz)
-            self._est_correct(pose_pos, pose_q)
+            pose_pos, pose_q = self._mocap.sample(t, d.pos_ned_m, d.q_wxyz)
+            est.correct(pose_pos, pose_q)
         self._mocap_phase = phase
 
         # torque observer: mean propeller torque over the step that just ended (motor model)
         p0, p1, p2, p3 = self._thrust_model_prev
-        self._thrust_model_prev = n0, n1, n2, n3 = self._motor_update(cmd)
+        self._thrust_model_prev = n0, n1, n2, n3 = self._motor_model.update(cmd)
         rate = est.rate_frd_rad_s
-        tau_hat = self._obs_update(rate, self._prop_torque(0.5 * (p0 + n0), 0.5 * (p1 + n1),
-                                                           0.5 * (p2 + n2), 0.5 * (p3 + n3)))
+        tau_hat = self._observer.update(rate, self._mixer.torque(0.5 * (p0 + n0), 0.5 * (p1 + n1),
+                                                                 0.5 * (p2 + n2), 0.5 * (p3 + n3)))
 
         # land detector and commander
         was_landed = self._land.landed
-        landed = self._land_update(t, on_ground, self._collective_n, est.vel_ned_m_s)
+        landed = self._land.update(t, on_ground, self._collective_n, est.vel_ned_m_s)
         if was_landed and not landed:
             self._observer.reset()       # forget the ground-contact torque at lift-off
         c = self._commander
-        self._cmdr_update(t, landed)
+        c.update(t, landed)
 
         if not c.armed:
             self._idle()
@@ -442,13 +426,13 @@ class Simulator:
             rate_sp = rate_ff
             q_sp = q_est
         else:
-            rate_sp = self._rate_setpoint(q_est, q_sp, rate_ff)
+            rate_sp = self._att.rate_setpoint(q_est, q_sp, rate_ff)
         self._target_q = q_sp
         self._target_thrust_norm = thrust_norm
         self._rate_sp = rate_sp
-        torque = self._torque_setpoint(rate, rate_sp, _ZERO3 if landed else tau_hat)
+        torque = self._rates.torque_setpoint(rate, rate_sp, _ZERO3 if landed else tau_hat)
         self._collective_n = collective = thrust_norm * self._max_thrust_total_n
-        self._motor_cmd = self._mix(collective, torque)
+        self._motor_cmd = self._mixer.mix(collective, torque)
 
     def _idle(self) -> None:
         """Motors off (disarmed, or armed on the ground in AUTO.LOITER)."""

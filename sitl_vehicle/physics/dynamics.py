@@ -54,6 +54,21 @@ class StepInfo:
     motor_thrust_mean_n: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
+class _PointWind:
+    """``velocities_flat`` for a wind field without it: its batch call ``velocities_ned_m_s``,
+    else one ``velocity_ned_m_s`` per point."""
+
+    def __init__(self, field) -> None:
+        self._batch = getattr(field, "velocities_ned_m_s", None)
+        self._one = field.velocity_ned_m_s
+
+    def velocities_flat(self, t_s: float, flat: Sequence[float]) -> list[float]:
+        pts = [tuple(flat[i:i + 3]) for i in range(0, len(flat), 3)]
+        batch = self._batch
+        vs = batch(t_s, pts) if batch is not None else [self._one(t_s, p_) for p_ in pts]
+        return [c for v in vs for c in (v[0], v[1], v[2])]
+
+
 class Quadrotor:
     """The simulated vehicle's rigid body. Mutable state, advanced by ``step``.
 
@@ -100,18 +115,9 @@ class Quadrotor:
         self._beta = 1.0
         self._hdt2 = 0.0
         wind = world.wind
-        self._wind_flat = getattr(wind, "velocities_flat", None)
-        self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
-        self._wind_one = wind.velocity_ned_m_s
-        self._wind_at = self._wind_flat if self._wind_flat is not None else self._wind_points
-
-    def _wind_points(self, t_s: float, flat: Sequence[float]) -> list[float]:
-        """The wind at the points ``flat`` (x0, y0, z0, x1, ...) from a field without
-        ``velocities_flat``: its batch call, else one point at a time; flat like velocities_flat."""
-        pts = [tuple(flat[i:i + 3]) for i in range(0, len(flat), 3)]
-        batch = self._wind_batch
-        vs = batch(t_s, pts) if batch is not None else [self._wind_one(t_s, p_) for p_ in pts]
-        return [c for v in vs for c in (v[0], v[1], v[2])]
+        # The wind at the five points as one flat list (WindSum.velocities_flat), or through
+        # _PointWind for a field that has only velocities_ned_m_s / velocity_ned_m_s.
+        self._wind = wind if hasattr(wind, "velocities_flat") else _PointWind(wind)
 
     # ------------------------------------------------------------------------------------------
     def step(self, t_s: float, dt_s: float, motor_cmd_n: Sequence[float]) -> StepInfo:
@@ -181,7 +187,7 @@ class Quadrotor:
             px, py, pz,
         )
         (w1x, w1y, w1z, w2x, w2y, w2z, w3x, w3y, w3z, w4x, w4y, w4z,
-         w5x, w5y, w5z) = self._wind_at(t_s, pts)
+         w5x, w5y, w5z) = self._wind.velocities_flat(t_s, pts)
 
         neg_kd, neg_kz, inv_k_eta = self._neg_kd, self._neg_kz, self._inv_k_eta
         # Motors: exact first-order lag; forces use the exact mean thrust over the step.

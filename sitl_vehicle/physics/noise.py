@@ -7,7 +7,7 @@ generated every ``NOISE_BLOCK_ROWS`` draws costs a list index. Sensors and turbu
 from __future__ import annotations
 
 import itertools
-from typing import Callable, Iterator, Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -21,19 +21,23 @@ class NormalRows:
     ``seed`` is a ``numpy.random.SeedSequence`` or the entropy to build one from (an int or a
     sequence of ints), so two streams seeded with different spawn keys never overlap.
 
-    ``row()`` returns the next row (a list of ``cols`` floats). It is the ``__next__`` of an
-    ``itertools.chain`` over the blocks, a C call with no Python frame of its own: a block is
-    drawn when the previous one runs out (the first at the first ``row()``), the same draws in
-    the same order as a refill on demand.
+    ``row()`` returns the next row (a list of ``cols`` floats); ``next(rows)`` does the same
+    without a Python frame (the hot path: ``rows`` is an ``itertools.chain`` over the blocks). A
+    block is drawn when the previous one runs out (the first at the first draw), the same draws
+    in the same order as a refill on demand.
     """
 
-    __slots__ = ("_rng", "_cols", "row")
+    __slots__ = ("_rng", "_cols", "rows")
 
     def __init__(self, seed: np.random.SeedSequence | int | Sequence[int], cols: int) -> None:
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self._rng = np.random.Generator(np.random.PCG64(seq))
         self._cols = cols
-        self.row: Callable[[], list[float]] = itertools.chain.from_iterable(_blocks(self._rng, cols)).__next__
+        self.rows: Iterator[list[float]] = itertools.chain.from_iterable(_blocks(self._rng, cols))
+
+    def row(self) -> list[float]:
+        """The next row."""
+        return next(self.rows)
 
 
 def _blocks(rng: np.random.Generator, cols: int) -> Iterator[list[list[float]]]:

@@ -39,7 +39,7 @@ class Imu:
     def __init__(self, params: VehicleParams, seed: int = 0) -> None:
         self.params = params
         self._noise = NormalRows([int(seed), 0x1A0], 12)
-        self._row = self._noise.row
+        self._rows = self._noise.rows     # next(self._rows): a draw without a Python frame
         self.accel_bias_frd_m_s2 = [0.0, 0.0, 0.0]
         self.gyro_bias_frd_rad_s = [0.0, 0.0, 0.0]
         self._dt = -1.0
@@ -65,7 +65,7 @@ class Imu:
             self._c = self._coeffs(dt_s)
             self._dt = dt_s
         sa, sg, pa, qa, pg, qg = self._c
-        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = self._row()
+        n0, n1, n2, n3, n4, n5, n6, n7, n8, n9, n10, n11 = next(self._rows)
         ba = self.accel_bias_frd_m_s2
         bg = self.gyro_bias_frd_rad_s
         ba[0] = a0 = pa * ba[0] + qa * n6
@@ -124,7 +124,7 @@ class RotorVibration:
         self._sin = [math.sin(v) for v in self.phase_rad]
         self._sin_n = [math.sin(self._blades * v) for v in self.phase_rad]
         self._noise = NormalRows([int(seed), 0x71B1], 3)
-        self._row = self._noise.row
+        self._rows = self._noise.rows     # next(self._rows): a draw without a Python frame
         self._dt = -1.0
 
     def _coeffs(self, dt_s: float) -> None:
@@ -171,7 +171,7 @@ class RotorVibration:
             snn[i] = sn1
         if total_n > 0.0:
             sb = self._nb_per_n * total_n * self._inv_sqrt_dt
-            r0, r1, r2 = self._row()
+            r0, r1, r2 = next(self._rows)
             ax += sb * r0
             ay += sb * r1
             az += sb * r2
@@ -189,7 +189,7 @@ class MocapPose:
         self.rate_hz = params.mocap_rate_hz
         self.period_s = 1.0 / params.mocap_rate_hz
         self._noise = NormalRows([int(seed), 0x30CA], 6)
-        self._row = self._noise.row
+        self._rows = self._noise.rows     # next(self._rows): a draw without a Python frame
         self._sp = params.mocap_pos_noise_m
         self._sa = math.radians(params.mocap_att_noise_deg)
         self._next_t_s = 0.0
@@ -203,7 +203,7 @@ class MocapPose:
 
     def sample(self, t_s: float, pos_ned_m: Sequence[float], q_wxyz: Sequence[float]) -> tuple[Vec3, Quat]:
         """A noisy pose (pos_ned_m, q_wxyz) of the true pose at t_s."""
-        n0, n1, n2, n3, n4, n5 = self._row()
+        n0, n1, n2, n3, n4, n5 = next(self._rows)
         sp, sa = self._sp, self._sa
         px, py, pz = pos_ned_m
         pos = (px + sp * n0, py + sp * n1, pz + sp * n2)

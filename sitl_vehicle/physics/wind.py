@@ -255,7 +255,7 @@ class RoundJet(_Advancing):
         self._far_open = math.sqrt(1.0 - self.blocked_fraction)
         # Turbulence state (unit variance OU per world axis).
         self._noise = NormalRows(seed_seq or np.random.SeedSequence(0), 3)
-        self._row = self._noise.row
+        self._rows = self._noise.rows     # next(self._rows): a draw without a Python frame
         r0 = self._noise.row()
         self._n = [r0[0], r0[1], r0[2]]   # start in the stationary distribution
         self._ou_cache: tuple[float, float, float] = (-1.0, 0.0, 0.0)
@@ -517,7 +517,7 @@ class RoundJet(_Advancing):
             a = math.exp(-dt_s / self.turbulence_time_scale_s)
             b = math.sqrt(1.0 - a * a)
             self._ou_cache = (dt_s, a, b)
-        w0, w1, w2 = self._row()
+        w0, w1, w2 = next(self._rows)
         n = self._n
         n[0] = a * n[0] + b * w0
         n[1] = a * n[1] + b * w1
@@ -687,7 +687,7 @@ class DrydenWind(_Advancing):
         self._ensure(dt_s)
         c = self._coeffs
         x = self._state
-        w = self._noise.row()
+        w = next(self._noise.rows)
         x[0] = c[0] * x[0] + c[1] * w[0]
         x1, x2 = x[1], x[2]
         x[1] = c[2] * x1 + c[3] * x2 + c[6] * w[1]
