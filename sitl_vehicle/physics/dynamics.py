@@ -103,10 +103,10 @@ class Quadrotor:
         self._spin = tuple(float(s) for s in p.rotor_spin_dirs)
         self._rotors = tuple(tuple(r) for r in p.rotor_positions_frd_m)
         self._inv_k_eta = 1.0 / p.rotor_thrust_coeff_n_s2_rad2
-        self._kd = p.rotor_drag_coeff_kg_rad
-        self._kz = p.rotor_inflow_coeff_kg_rad
-        self._neg_kd = -self._kd            # -k_d and -k_z as the force expressions negate them
-        self._neg_kz = -self._kz
+        # -k_d and -k_z, as the force expressions negate them. (Fewer than 30 instance attributes
+        # keep CPython 3.11's fast attribute access: the hot path reads about 20 of them.)
+        self._neg_kd = -p.rotor_drag_coeff_kg_rad
+        self._neg_kz = -p.rotor_inflow_coeff_kg_rad
         half_rho_cd = 0.5 * world.air_density_kg_m3 * p.body_drag_coeff
         self._cda = tuple(half_rho_cd * a for a in p.body_area_frd_m2)
         self._tau_m = p.motor_time_constant_s
