@@ -6,19 +6,26 @@ for the ground station and is not timed. Prints the median over many steps, a br
 part (each part replayed alone on the recorded inputs), the real-time factor 2000 us / cost and
 the machine's load average before and after (the machine may be shared).
 
-    python bench/sitl_step.py [--steps N] [--world NAME] [--profile]
+    python bench/sitl_step.py [--steps N] [--world NAME] [--profile] [--opcodes]
+
+``--opcodes`` also counts the bytecode instructions one step executes, per function, and its
+float operations (BINARY_OP): a measure of the work that other processes on the machine cannot
+disturb (the tracer makes those steps slow; they are not timed).
 """
 
 from __future__ import annotations
 
 import argparse
 import cProfile
+import collections
+import dis
 import math
 import os
 import platform
 import pstats
 import statistics
 import subprocess
+import sys
 import time
 
 from sitl_vehicle.autopilot.quat import quat_from_thrust_dir_yaw
@@ -153,12 +160,46 @@ def replay_parts(world_name: str, seed: int, cmds, states) -> dict[str, float]:
     return parts
 
 
+def count_opcodes(sim: Simulator, steps: int = 200) -> tuple[collections.Counter, collections.Counter]:
+    """Bytecode instructions per step: by function (qualified name) and by opcode name."""
+    by_fn: collections.Counter = collections.Counter()
+    by_op: collections.Counter = collections.Counter()
+    names = dis.opname
+
+    def local(frame, event, arg):
+        if event == "opcode":
+            code = frame.f_code
+            by_fn[code.co_qualname] += 1
+            by_op[names[code.co_code[frame.f_lasti]]] += 1
+        return local
+
+    def trace(frame, event, arg):
+        frame.f_trace_opcodes = True
+        frame.f_trace_lines = False
+        return local
+
+    for k in range(steps):
+        if k % 10 == 0:
+            sim.set_attitude_target(*_offboard_setpoint(sim, HOVER_NED_M))
+        sys.settrace(trace)
+        try:
+            sim.step()
+        finally:
+            sys.settrace(None)
+    for c in (by_fn, by_op):
+        for key in c:
+            c[key] /= steps
+    return by_fn, by_op
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=20000)
     ap.add_argument("--world", default="jet")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--profile", action="store_true", help="also print a cProfile of the steps")
+    ap.add_argument("--opcodes", action="store_true",
+                    help="also count the bytecode instructions of one step, per function")
     args = ap.parse_args()
 
     load_before = os.getloadavg()
@@ -195,6 +236,13 @@ def main() -> None:
             sim.step()
         prof.disable()
         pstats.Stats(prof).sort_stats("tottime").print_stats(15)
+
+    if args.opcodes:
+        by_fn, by_op = count_opcodes(sim)
+        print(f"bytecode instructions per step: {sum(by_fn.values()):.0f}, of them float and int "
+              f"operations (BINARY_OP) {by_op['BINARY_OP']:.0f}, calls {by_op['CALL']:.0f}")
+        for name, n in by_fn.most_common(20):
+            print(f"  {n:7.1f}  {name}")
 
 
 if __name__ == "__main__":
