@@ -199,14 +199,18 @@ class Quadrotor:
         a = self._alpha
         b = self._beta
         e1, e2, e3, e4 = thr
-        thr[0] = e1 + a * (c1 - e1)
-        thr[1] = e2 + a * (c2 - e2)
-        thr[2] = e3 + a * (c3 - e3)
-        thr[3] = e4 + a * (c4 - e4)
-        t1 = c1 + b * (e1 - c1)
-        t2 = c2 + b * (e2 - c2)
-        t3 = c3 + b * (e3 - c3)
-        t4 = c4 + b * (e4 - c4)
+        # T_end = T + a (C - T) and the mean C + b (T - C), with T - C = -(C - T) exactly (the
+        # rounding is symmetric; at C = T the zero's sign is lost in C +- b * 0 as C >= 0):
+        # one difference per motor, C + b (T - C) = C - b (C - T).
+        d1, d2, d3, d4 = c1 - e1, c2 - e2, c3 - e3, c4 - e4
+        thr[0] = e1 + a * d1
+        thr[1] = e2 + a * d2
+        thr[2] = e3 + a * d3
+        thr[3] = e4 + a * d4
+        t1 = c1 - b * d1
+        t2 = c2 - b * d2
+        t3 = c3 - b * d3
+        t4 = c4 - b * d4
         sqrt = math.sqrt
         # Rotor speeds from thrust, W = sqrt(T / k_eta).
         o1 = sqrt(t1 * inv_k_eta) if t1 > 0.0 else 0.0
@@ -263,14 +267,19 @@ class Quadrotor:
         m = self._m
         g = self._g
         fzt = fz - t_sum
-        fnx = r00 * fx + r01 * fy + r02 * fzt
-        fny = r10 * fx + r11 * fy + r12 * fzt
-        fnz = r20 * fx + r21 * fy + r22 * fzt
+        # R (fx, fy, .) shares its first two terms with the aerodynamic force below: the same
+        # partial sums (evaluated left to right), computed once.
+        hx = r00 * fx + r01 * fy
+        hy = r10 * fx + r11 * fy
+        hz = r20 * fx + r21 * fy
+        fnx = hx + r02 * fzt
+        fny = hy + r12 * fzt
+        fnz = hz + r22 * fzt
         acx, acy, acz = fnx / m, fny / m, fnz / m + g
         # Aerodynamic force in NED (what eq. 7 estimates).
-        dnx = r00 * fx + r01 * fy + r02 * fz
-        dny = r10 * fx + r11 * fy + r12 * fz
-        dnz = r20 * fx + r21 * fy + r22 * fz
+        dnx = hx + r02 * fz
+        dny = hy + r12 * fz
+        dnz = hz + r22 * fz
 
         # Rotational: J dw = tau - omega x J omega.
         jx, jy, jz = self._jx, self._jy, self._jz
@@ -286,8 +295,9 @@ class Quadrotor:
         ang2 = ex * ex + ey * ey + ez * ez
         if ang2 > 1e-18:
             ang = math.sqrt(ang2)
-            c = math.cos(0.5 * ang)
-            s = math.sin(0.5 * ang) / ang
+            half = 0.5 * ang
+            c = math.cos(half)
+            s = math.sin(half) / ang
         else:
             c = 1.0 - ang2 / 8.0
             s = 0.5 - ang2 / 48.0

@@ -210,8 +210,9 @@ class MocapPose:
         ex, ey, ez = sa * n3, sa * n4, sa * n5
         ang = math.sqrt(ex * ex + ey * ey + ez * ez)
         if ang > 1e-12:
-            s = math.sin(0.5 * ang) / ang
-            dw, dx, dy, dz = math.cos(0.5 * ang), s * ex, s * ey, s * ez
+            half = 0.5 * ang
+            s = math.sin(half) / ang
+            dw, dx, dy, dz = math.cos(half), s * ex, s * ey, s * ez
         else:
             dw, dx, dy, dz = 1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez
         qw, qx, qy, qz = q_wxyz
