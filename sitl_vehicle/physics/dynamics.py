@@ -54,6 +54,21 @@ class StepInfo:
     motor_thrust_mean_n: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
+class _PointWind:
+    """``velocities_flat`` for a wind field without it: its batch call ``velocities_ned_m_s``,
+    else one ``velocity_ned_m_s`` per point."""
+
+    def __init__(self, field) -> None:
+        self._batch = getattr(field, "velocities_ned_m_s", None)
+        self._one = field.velocity_ned_m_s
+
+    def velocities_flat(self, t_s: float, flat: Sequence[float]) -> list[float]:
+        pts = [tuple(flat[i:i + 3]) for i in range(0, len(flat), 3)]
+        batch = self._batch
+        vs = batch(t_s, pts) if batch is not None else [self._one(t_s, p_) for p_ in pts]
+        return [c for v in vs for c in (v[0], v[1], v[2])]
+
+
 class Quadrotor:
     """The simulated vehicle's rigid body. Mutable state, advanced by ``step``.
 
@@ -88,17 +103,21 @@ class Quadrotor:
         self._spin = tuple(float(s) for s in p.rotor_spin_dirs)
         self._rotors = tuple(tuple(r) for r in p.rotor_positions_frd_m)
         self._inv_k_eta = 1.0 / p.rotor_thrust_coeff_n_s2_rad2
-        self._kd = p.rotor_drag_coeff_kg_rad
-        self._kz = p.rotor_inflow_coeff_kg_rad
+        # -k_d and -k_z, as the force expressions negate them. (Fewer than 30 instance attributes
+        # keep CPython 3.11's fast attribute access: the hot path reads about 20 of them.)
+        self._neg_kd = -p.rotor_drag_coeff_kg_rad
+        self._neg_kz = -p.rotor_inflow_coeff_kg_rad
         half_rho_cd = 0.5 * world.air_density_kg_m3 * p.body_drag_coeff
         self._cda = tuple(half_rho_cd * a for a in p.body_area_frd_m2)
         self._tau_m = p.motor_time_constant_s
         self._alpha_dt = -1.0
         self._alpha = 0.0
         self._beta = 1.0
+        self._hdt2 = 0.0
         wind = world.wind
-        self._wind_batch = getattr(wind, "velocities_ned_m_s", None)
-        self._wind_one = wind.velocity_ned_m_s
+        # The wind at the five points as one flat list (WindSum.velocities_flat), or through
+        # _PointWind for a field that has only velocities_ned_m_s / velocity_ned_m_s.
+        self._wind = wind if hasattr(wind, "velocities_flat") else _PointWind(wind)
 
     # ------------------------------------------------------------------------------------------
     def step(self, t_s: float, dt_s: float, motor_cmd_n: Sequence[float]) -> StepInfo:
@@ -119,25 +138,27 @@ class Quadrotor:
         c2 = 0.0 if not c2 > 0.0 else (tmax if c2 > tmax else c2)
         c3 = 0.0 if not c3 > 0.0 else (tmax if c3 > tmax else c3)
         c4 = 0.0 if not c4 > 0.0 else (tmax if c4 > tmax else c4)
-        cmd = (c1, c2, c3, c4)
         if dt_s <= MAX_SUBSTEP_S:
-            info = self._substep(t_s, dt_s, cmd)
+            info = self._substep(t_s, dt_s, c1, c2, c3, c4)
         else:
-            # Several substeps: the step's figures are their means (an IMU integrates over its
-            # whole sample period, so a touchdown in the first substep stays in the sample).
-            n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
-            h = dt_s / n
-            infos = [self._substep(t_s + k * h, h, cmd) for k in range(n)]
-            info = infos[-1] if n == 1 else StepInfo(
-                tuple(sum(i.specific_force_frd_m_s2[j] for i in infos) / n for j in range(3)),
-                tuple(sum(i.true_force_ned_n[j] for i in infos) / n for j in range(3)),
-                tuple(sum(i.true_torque_frd_nm[j] for i in infos) / n for j in range(3)),
-                infos[-1].on_ground,
-                tuple(sum(i.motor_thrust_mean_n[j] for i in infos) / n for j in range(4)))
+            info = self._substeps(t_s, dt_s, c1, c2, c3, c4)
         self.last_info = info
         return info
 
-    def _substep(self, t_s: float, dt: float, cmd: tuple[float, float, float, float]) -> StepInfo:
+    def _substeps(self, t_s: float, dt_s: float, c1: float, c2: float, c3: float, c4: float) -> StepInfo:
+        """Several substeps: the step's figures are their means (an IMU integrates over its
+        whole sample period, so a touchdown in the first substep stays in the sample)."""
+        n = int(math.ceil(dt_s / MAX_SUBSTEP_S - 1e-9))
+        h = dt_s / n
+        infos = [self._substep(t_s + k * h, h, c1, c2, c3, c4) for k in range(n)]
+        return infos[-1] if n == 1 else StepInfo(
+            tuple(sum(i.specific_force_frd_m_s2[j] for i in infos) / n for j in range(3)),
+            tuple(sum(i.true_force_ned_n[j] for i in infos) / n for j in range(3)),
+            tuple(sum(i.true_torque_frd_nm[j] for i in infos) / n for j in range(3)),
+            infos[-1].on_ground,
+            tuple(sum(i.motor_thrust_mean_n[j] for i in infos) / n for j in range(4)))
+
+    def _substep(self, t_s: float, dt: float, c1: float, c2: float, c3: float, c4: float) -> StepInfo:
         pos = self.pos_ned_m
         vel = self.vel_ned_m_s
         q = self.q_wxyz
@@ -157,39 +178,39 @@ class Quadrotor:
         r20 = 2.0 * (xz - sy); r21 = 2.0 * (yz + sx); r22 = 1.0 - 2.0 * (xx + yy)
 
         (ax1, ay1, az1), (ax2, ay2, az2), (ax3, ay3, az3), (ax4, ay4, az4) = self._rotors
-        # Wind at the four rotor hubs and the centre.
+        # Wind at the four rotor hubs and the centre (flat: x, y, z of each point in turn).
         pts = (
-            (px + r00 * ax1 + r01 * ay1 + r02 * az1, py + r10 * ax1 + r11 * ay1 + r12 * az1, pz + r20 * ax1 + r21 * ay1 + r22 * az1),
-            (px + r00 * ax2 + r01 * ay2 + r02 * az2, py + r10 * ax2 + r11 * ay2 + r12 * az2, pz + r20 * ax2 + r21 * ay2 + r22 * az2),
-            (px + r00 * ax3 + r01 * ay3 + r02 * az3, py + r10 * ax3 + r11 * ay3 + r12 * az3, pz + r20 * ax3 + r21 * ay3 + r22 * az3),
-            (px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4),
-            (px, py, pz),
+            px + r00 * ax1 + r01 * ay1 + r02 * az1, py + r10 * ax1 + r11 * ay1 + r12 * az1, pz + r20 * ax1 + r21 * ay1 + r22 * az1,
+            px + r00 * ax2 + r01 * ay2 + r02 * az2, py + r10 * ax2 + r11 * ay2 + r12 * az2, pz + r20 * ax2 + r21 * ay2 + r22 * az2,
+            px + r00 * ax3 + r01 * ay3 + r02 * az3, py + r10 * ax3 + r11 * ay3 + r12 * az3, pz + r20 * ax3 + r21 * ay3 + r22 * az3,
+            px + r00 * ax4 + r01 * ay4 + r02 * az4, py + r10 * ax4 + r11 * ay4 + r12 * az4, pz + r20 * ax4 + r21 * ay4 + r22 * az4,
+            px, py, pz,
         )
-        batch = self._wind_batch
-        if batch is not None:
-            w1, w2, w3, w4, w5 = batch(t_s, pts)
-        else:
-            one = self._wind_one
-            w1, w2, w3, w4, w5 = [one(t_s, p_) for p_ in pts]
+        (w1x, w1y, w1z, w2x, w2y, w2z, w3x, w3y, w3z, w4x, w4y, w4z,
+         w5x, w5y, w5z) = self._wind.velocities_flat(t_s, pts)
 
-        kd, kz, inv_k_eta = self._kd, self._kz, self._inv_k_eta
+        neg_kd, neg_kz, inv_k_eta = self._neg_kd, self._neg_kz, self._inv_k_eta
         # Motors: exact first-order lag; forces use the exact mean thrust over the step.
         if dt != self._alpha_dt:
             self._alpha = 1.0 - math.exp(-dt / self._tau_m)
             self._beta = self._alpha * self._tau_m / dt
+            self._hdt2 = 0.5 * dt * dt
             self._alpha_dt = dt
         a = self._alpha
         b = self._beta
-        c1, c2, c3, c4 = cmd
         e1, e2, e3, e4 = thr
-        thr[0] = e1 + a * (c1 - e1)
-        thr[1] = e2 + a * (c2 - e2)
-        thr[2] = e3 + a * (c3 - e3)
-        thr[3] = e4 + a * (c4 - e4)
-        t1 = c1 + b * (e1 - c1)
-        t2 = c2 + b * (e2 - c2)
-        t3 = c3 + b * (e3 - c3)
-        t4 = c4 + b * (e4 - c4)
+        # T_end = T + a (C - T) and the mean C + b (T - C), with T - C = -(C - T) exactly (the
+        # rounding is symmetric; at C = T the zero's sign is lost in C +- b * 0 as C >= 0):
+        # one difference per motor, C + b (T - C) = C - b (C - T).
+        d1, d2, d3, d4 = c1 - e1, c2 - e2, c3 - e3, c4 - e4
+        thr[0] = e1 + a * d1
+        thr[1] = e2 + a * d2
+        thr[2] = e3 + a * d3
+        thr[3] = e4 + a * d4
+        t1 = c1 - b * d1
+        t2 = c2 - b * d2
+        t3 = c3 - b * d3
+        t4 = c4 - b * d4
         sqrt = math.sqrt
         # Rotor speeds from thrust, W = sqrt(T / k_eta).
         o1 = sqrt(t1 * inv_k_eta) if t1 > 0.0 else 0.0
@@ -198,26 +219,26 @@ class Quadrotor:
         o4 = sqrt(t4 * inv_k_eta) if t4 > 0.0 else 0.0
         # Air velocity relative to each rotor in FRD: R^T (v - w_i) + omega x r_i; then
         # F_i = -W_i (k_d b_x, k_d b_y, k_z b_z).
-        dx_, dy_, dz_ = vx - w1[0], vy - w1[1], vz - w1[2]
-        k = -kd * o1
+        dx_, dy_, dz_ = vx - w1x, vy - w1y, vz - w1z
+        k = neg_kd * o1
         f1x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az1 - wz * ay1)
         f1y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax1 - wx * az1)
-        f1z = -kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
-        dx_, dy_, dz_ = vx - w2[0], vy - w2[1], vz - w2[2]
-        k = -kd * o2
+        f1z = neg_kz * o1 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay1 - wy * ax1)
+        dx_, dy_, dz_ = vx - w2x, vy - w2y, vz - w2z
+        k = neg_kd * o2
         f2x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az2 - wz * ay2)
         f2y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax2 - wx * az2)
-        f2z = -kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
-        dx_, dy_, dz_ = vx - w3[0], vy - w3[1], vz - w3[2]
-        k = -kd * o3
+        f2z = neg_kz * o2 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay2 - wy * ax2)
+        dx_, dy_, dz_ = vx - w3x, vy - w3y, vz - w3z
+        k = neg_kd * o3
         f3x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az3 - wz * ay3)
         f3y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax3 - wx * az3)
-        f3z = -kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
-        dx_, dy_, dz_ = vx - w4[0], vy - w4[1], vz - w4[2]
-        k = -kd * o4
+        f3z = neg_kz * o3 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay3 - wy * ax3)
+        dx_, dy_, dz_ = vx - w4x, vy - w4y, vz - w4z
+        k = neg_kd * o4
         f4x = k * (r00 * dx_ + r10 * dy_ + r20 * dz_ + wy * az4 - wz * ay4)
         f4y = k * (r01 * dx_ + r11 * dy_ + r21 * dz_ + wz * ax4 - wx * az4)
-        f4z = -kz * o4 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay4 - wy * ax4)
+        f4z = neg_kz * o4 * (r02 * dx_ + r12 * dy_ + r22 * dz_ + wx * ay4 - wy * ax4)
         fx = f1x + f2x + f3x + f4x
         fy = f1y + f2y + f3y + f4y
         fz = f1z + f2z + f3z + f4z
@@ -232,7 +253,7 @@ class Quadrotor:
         s1, s2, s3, s4 = self._spin
         mz = s1 * t1 + s2 * t2 + s3 * t3 + s4 * t4
         # Parasitic body drag with the wind at the centre.
-        ax, ay, az = vx - w5[0], vy - w5[1], vz - w5[2]
+        ax, ay, az = vx - w5x, vy - w5y, vz - w5z
         bx = r00 * ax + r10 * ay + r20 * az
         by = r01 * ax + r11 * ay + r21 * az
         bz = r02 * ax + r12 * ay + r22 * az
@@ -246,14 +267,19 @@ class Quadrotor:
         m = self._m
         g = self._g
         fzt = fz - t_sum
-        fnx = r00 * fx + r01 * fy + r02 * fzt
-        fny = r10 * fx + r11 * fy + r12 * fzt
-        fnz = r20 * fx + r21 * fy + r22 * fzt
+        # R (fx, fy, .) shares its first two terms with the aerodynamic force below: the same
+        # partial sums (evaluated left to right), computed once.
+        hx = r00 * fx + r01 * fy
+        hy = r10 * fx + r11 * fy
+        hz = r20 * fx + r21 * fy
+        fnx = hx + r02 * fzt
+        fny = hy + r12 * fzt
+        fnz = hz + r22 * fzt
         acx, acy, acz = fnx / m, fny / m, fnz / m + g
         # Aerodynamic force in NED (what eq. 7 estimates).
-        dnx = r00 * fx + r01 * fy + r02 * fz
-        dny = r10 * fx + r11 * fy + r12 * fz
-        dnz = r20 * fx + r21 * fy + r22 * fz
+        dnx = hx + r02 * fz
+        dny = hy + r12 * fz
+        dnz = hz + r22 * fz
 
         # Rotational: J dw = tau - omega x J omega.
         jx, jy, jz = self._jx, self._jy, self._jz
@@ -269,8 +295,9 @@ class Quadrotor:
         ang2 = ex * ex + ey * ey + ez * ez
         if ang2 > 1e-18:
             ang = math.sqrt(ang2)
-            c = math.cos(0.5 * ang)
-            s = math.sin(0.5 * ang) / ang
+            half = 0.5 * ang
+            c = math.cos(half)
+            s = math.sin(half) / ang
         else:
             c = 1.0 - ang2 / 8.0
             s = 0.5 - ang2 / 48.0
@@ -282,7 +309,7 @@ class Quadrotor:
         inv = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
 
         # Position/velocity: exact for the constant acceleration over the step.
-        hdt2 = 0.5 * dt * dt
+        hdt2 = self._hdt2
         npz = pz + vz * dt + acz * hdt2
 
         if npz >= 0.0:
