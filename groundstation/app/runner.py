@@ -450,7 +450,8 @@ class FlightRunner:
 
     def velocity(self, s: TickSample):
         """The velocity this tick flies on: per axis group (horizontal, vertical), the vehicle's, or
-        its position's derivative where the two disagree (method.velocity). The controller damps
+        its position's derivative where the two disagree in scale, the vehicle's with its wander
+        against the position removed where only that disagrees (method.velocity). The controller damps
         on it, and the estimate differentiates it (the accelerometer bias) and starts its observer
         from it. Once per tick: a second call for the same tick returns the first answer."""
         if self._velocity_tick is not None and self._velocity_tick[0] is s:
@@ -468,7 +469,13 @@ class FlightRunner:
         if h and v:
             return s.vel_ned_m_s
         reported = s.vel_ned_m_s
-        return (reported[0] if h else derived[0], reported[1] if h else derived[1], reported[2] if v else derived[2])
+        # a velocity wrong in scale: the position's derivative; one right in scale that wanders
+        # against the position: the reported one with the wander removed (the derivative alone
+        # lags by 60 ms, method.velocity)
+        corrected = self.position_velocity.corrected
+        hv = reported if h else (corrected if self.velocity_check.scale_agrees() else derived)
+        vv = reported if v else (corrected if self.vertical_velocity_check.scale_agrees() else derived)
+        return (hv[0], hv[1], vv[2])
 
     # -- abort ---------------------------------------------------------------------------------
     def _abort(self, exc: Abort) -> None:
@@ -535,7 +542,7 @@ class FlightRunner:
         for prefix, check in (("velocity", self.velocity_check), ("vertical_velocity", self.vertical_velocity_check)):
             out[f"{prefix}_slope"] = check.slope()
             out[f"{prefix}_disagreement_m_s"] = check.disagreement()
-            out[f"{prefix}_source"] = "vehicle" if check.agrees() else "position derivative"
+            out[f"{prefix}_source"] = check.source()
         return out
 
     def facts(self) -> rundir.FlightFacts:

@@ -12,8 +12,16 @@ position's change over :data:`WINDOW_S` against the reported velocity's integral
 window (1 when they agree), and as the rms of their difference (a velocity that wanders against
 the position at the right scale); :class:`PositionVelocity` is the position's derivative through a
 first-order low-pass (:data:`DERIVATIVE_CUTOFF_HZ`), the velocity the controller uses instead
-where the slope is outside :data:`AGREEMENT` or the difference above :data:`MAX_DISAGREEMENT_M_S`,
-judged for the horizontal pair and the vertical axis apart (:data:`HORIZONTAL`, :data:`VERTICAL`).
+where the slope is outside :data:`AGREEMENT`, judged for the horizontal pair and the vertical axis
+apart (:data:`HORIZONTAL`, :data:`VERTICAL`). Where the slope agrees but the difference is above
+:data:`MAX_DISAGREEMENT_M_S` (a velocity right in scale that wanders slowly against the position:
+ArduPilot's EKF3 on GNSS), the controller uses the reported velocity with that wander taken out,
+:attr:`PositionVelocity.corrected`: the position's derivative below the cut-off, the reported
+velocity above it (a complementary filter). The low-passed derivative alone lags the velocity by
+its time constant and half a tick (60 ms at 3 Hz, measured on ArduPilot's return): at the return's
+2 m/s^2 that is 0.12 m/s, which the damping turns into a push along the track (ahead in the
+speed-up, behind in the slow-down) that a timely feed-forward adds to (docs/autopilot.md
+"The position's derivative lags").
 
 Pure: no I/O, no clock. NED, m and m/s; times in vehicle ms.
 """
@@ -49,6 +57,12 @@ off; on the position's derivative it tracks to 0.5 cm (docs/autopilot.md)."""
 DERIVATIVE_CUTOFF_HZ = 3.0
 """Cut-off of the position's derivative, Hz: above the position loop's 0.3 Hz, below the 10 Hz
 where a millimetre of position noise becomes centimetres per second."""
+
+
+SOURCE_VEHICLE = "vehicle"
+SOURCE_DERIVATIVE = "position derivative"
+SOURCE_CORRECTED = "vehicle, wander removed"
+"""The velocity a :class:`VelocityCheck` picks (:meth:`VelocityCheck.source`)."""
 
 
 HORIZONTAL = (0, 1)
@@ -123,32 +137,67 @@ class VelocityCheck:
     def agrees(self) -> bool:
         """True unless the slope is known and outside :data:`AGREEMENT`, or the disagreement is
         known and above :data:`MAX_DISAGREEMENT_M_S`."""
-        k, d = self.slope(), self.disagreement()
+        d = self.disagreement()
         if d is not None and d > MAX_DISAGREEMENT_M_S:
             return False
+        return self.scale_agrees()
+
+    def scale_agrees(self) -> bool:
+        """True unless the slope is known and outside :data:`AGREEMENT`: the reported velocity is
+        right in scale (it may still wander against the position)."""
+        k = self.slope()
         return k is None or AGREEMENT[0] <= k <= AGREEMENT[1]
+
+    def source(self) -> str:
+        """What the controller damps on, in report.json's words: ``vehicle`` (it agrees),
+        ``position derivative`` (its scale is wrong), ``vehicle, wander removed`` (right in scale,
+        wandering: :attr:`PositionVelocity.corrected`)."""
+        if self.agrees():
+            return SOURCE_VEHICLE
+        return SOURCE_CORRECTED if self.scale_agrees() else SOURCE_DERIVATIVE
 
 
 class PositionVelocity:
-    """The position's derivative, low-passed: a velocity consistent with the position by construction."""
+    """The position's derivative, low-passed: a velocity consistent with the position by construction
+    (:meth:`update`); and the reported velocity with its wander against the position removed
+    (:attr:`corrected`): the reported velocity plus the low-passed difference between the
+    position's change per tick and the reported velocity's mean over that tick (trapezoid, as
+    :class:`VelocityCheck` integrates it). Below the cut-off that is the position's derivative,
+    above it the reported velocity, with no lag where the reported velocity is right in time."""
 
     def __init__(self, cutoff_hz: float = DERIVATIVE_CUTOFF_HZ):
         self.cutoff_hz = float(cutoff_hz)
-        self._last: tuple[int, np.ndarray] | None = None
+        self._last: tuple[int, np.ndarray, np.ndarray] | None = None  # time, position, reported velocity
         self._vel: np.ndarray | None = None
+        self._wander: np.ndarray | None = None  # low-passed position change minus velocity integral, per s
+        self._reported: np.ndarray | None = None
 
     def update(self, time_ms: int, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float]) -> np.ndarray:
-        """One tick; starts from the reported velocity."""
+        """One tick -> the low-passed position derivative; starts from the reported velocity."""
         p = np.asarray(pos_ned_m, dtype=float)
+        v = np.asarray(vel_ned_m_s, dtype=float).copy()
         if self._last is None or self._vel is None:
-            self._vel = np.asarray(vel_ned_m_s, dtype=float).copy()
+            self._vel = v.copy()
+            self._wander = np.zeros(3)
         else:
             dt = (time_ms - self._last[0]) / 1000.0
             if dt > 0.0:
                 a = 1.0 - math.exp(-2.0 * math.pi * self.cutoff_hz * dt)
                 self._vel = self._vel + a * ((p - self._last[1]) / dt - self._vel)
-        self._last = (time_ms, p)
+                mismatch = (p - self._last[1]) / dt - 0.5 * (v + self._last[2])
+                self._wander = self._wander + a * (mismatch - self._wander)
+        self._last = (time_ms, p, v)
+        self._reported = v
         return self._vel.copy()
 
+    @property
+    def corrected(self) -> np.ndarray:
+        """The last reported velocity plus its low-passed disagreement with the position, NED, m/s
+        (call :meth:`update` first)."""
+        if self._reported is None or self._wander is None:
+            raise ValueError("PositionVelocity.corrected: update() it first")
+        return self._reported + self._wander
 
-__all__ = ["VelocityCheck", "PositionVelocity", "HORIZONTAL", "VERTICAL", "AGREEMENT", "WINDOW_S", "MIN_WINDOWS", "MAX_DISAGREEMENT_M_S"]
+
+__all__ = ["VelocityCheck", "PositionVelocity", "HORIZONTAL", "VERTICAL", "AGREEMENT", "WINDOW_S", "MIN_WINDOWS",
+           "MAX_DISAGREEMENT_M_S", "SOURCE_VEHICLE", "SOURCE_DERIVATIVE", "SOURCE_CORRECTED"]

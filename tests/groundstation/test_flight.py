@@ -464,14 +464,15 @@ def test_after_an_abort_the_final_status_has_the_abort_landing(tmp_path):
 
 def test_a_vertical_velocity_that_wanders_is_replaced_and_the_horizontal_kept(tmp_path):
     # PX4 SIH's kind: its vertical velocity wanders against its height (0.08 m/s at 0.07 Hz);
-    # the horizontal one agrees. The flight damps on the height's derivative, and says so.
+    # the horizontal one agrees. The flight damps on the vertical velocity with the wander
+    # removed by the height's derivative, and says so.
     def wander(t_s):
         return (0.0, 0.0, 0.08 * math.sin(2 * math.pi * 0.07 * t_s))
 
     vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), velocity_error=wander)
     result, _ = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
     lag = result.report["response_lag"]
-    assert lag["vertical_velocity_source"] == "position derivative"
+    assert lag["vertical_velocity_source"] == "vehicle, wander removed"
     assert lag["vertical_velocity_disagreement_m_s"] > 0.03
     assert lag["velocity_source"] == "vehicle"
     good, _ = run(tmp_path, mission(**{"return.mode": "baseline"}), name="good")

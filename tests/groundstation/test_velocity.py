@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.method.velocity import MAX_DISAGREEMENT_M_S, MIN_WINDOWS, WINDOW_S, PositionVelocity, VelocityCheck
+from groundstation.method.velocity import (MAX_DISAGREEMENT_M_S, MIN_WINDOWS, SOURCE_CORRECTED, SOURCE_DERIVATIVE,
+                                          SOURCE_VEHICLE, WINDOW_S, PositionVelocity, VelocityCheck)
 
 
 def fly(check, velocity_scale, seconds=20.0, noise=0.0, seed=1):
@@ -109,3 +110,55 @@ def test_a_gnss_estimators_centimetre_per_second_wander_is_refused_a_mocap_ones_
         check.add(20 * k, (0.0, e, -1.0), (0.0, v, 0.0))
     assert check.disagreement() == pytest.approx(wander_m_s, rel=0.3)
     assert check.agrees() is kept
+
+
+def _speed_up(t):
+    """ArduPilot's return, the kind of it: from rest to 2 m/s east with 2 m/s^2 (1 s from t = 2 s)."""
+    if t < 2.0:
+        return 0.0, 0.0
+    if t < 3.0:
+        return (t - 2.0) ** 2, 2.0 * (t - 2.0)
+    return 1.0 + 2.0 * (t - 3.0), 2.0
+
+
+def test_the_corrected_velocity_removes_the_wander_without_the_derivatives_lag():
+    # ArduPilot's EKF3 on GNSS: a velocity right in time and scale that wanders against its
+    # position by 0.03 m/s (0.3 Hz). The low-passed derivative agrees with the position but lags
+    # 60 ms (0.12 m/s in the speed-up); the corrected velocity neither wanders nor lags.
+    pv = PositionVelocity()
+    worst_corrected = worst_derived = worst_reported = 0.0
+    check = VelocityCheck()
+    for k in range(300):
+        t = 0.02 * k
+        e, v = _speed_up(t)
+        reported = (0.0, v + 0.03 * math.sin(2 * math.pi * 0.3 * t), 0.0)
+        derived = pv.update(20 * k, (0.0, e, -1.0), reported)
+        corrected = pv.corrected
+        check.add(20 * k, (0.0, e, -1.0), corrected)
+        if t > 1.0:  # after the filters' start
+            worst_corrected = max(worst_corrected, abs(corrected[1] - v))
+            worst_derived = max(worst_derived, abs(derived[1] - v))
+            worst_reported = max(worst_reported, abs(reported[1] - v))
+    assert worst_reported > 0.029
+    assert worst_derived > 0.1  # the derivative's lag at 2 m/s^2
+    assert worst_corrected < 0.01
+    assert check.disagreement() < 0.2 * MAX_DISAGREEMENT_M_S
+
+
+def test_the_corrected_velocity_needs_an_update_first():
+    with pytest.raises(ValueError, match="update"):
+        PositionVelocity().corrected
+
+
+def test_the_source_names_what_the_controller_damps_on():
+    kept, wrong_scale, wandering = VelocityCheck(), VelocityCheck(), VelocityCheck()
+    fly(kept, 1.0)
+    fly(wrong_scale, 2.2)
+    for k in range(1000):
+        t = 0.02 * k
+        w = 2 * math.pi * 0.2
+        v = 0.3 * math.cos(w * t) + 0.03 * math.sin(2 * math.pi * 0.07 * t)
+        wandering.add(20 * k, (0.0, 0.3 / w * math.sin(w * t), -1.0), (0.0, v, 0.0))
+    assert kept.source() == SOURCE_VEHICLE
+    assert wrong_scale.source() == SOURCE_DERIVATIVE and not wrong_scale.scale_agrees()
+    assert wandering.source() == SOURCE_CORRECTED and wandering.scale_agrees() and not wandering.agrees()
