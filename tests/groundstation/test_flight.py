@@ -480,6 +480,21 @@ def test_a_vertical_velocity_that_wanders_is_replaced_and_the_horizontal_kept(tm
     assert lag["vertical_velocity_source"] == "vehicle" and lag["velocity_source"] == "vehicle"
 
 
+def test_a_horizontal_velocity_that_wanders_is_damped_on_with_the_wander_removed(tmp_path):
+    # ArduPilot's EKF3 on GNSS: its horizontal velocity right in scale, wandering against its
+    # position by 0.03 m/s (0.07 Hz). Not the lagging derivative: the reported velocity with the
+    # wander taken out (method.velocity.PositionVelocity.corrected).
+    def wander(t_s):
+        return (0.03 * math.sin(2 * math.pi * 0.07 * t_s), 0.0, 0.0)
+
+    vehicle = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), velocity_error=wander)
+    result, _ = run(tmp_path, mission(**{"return.mode": "baseline"}), vehicle=vehicle)
+    lag = result.report["response_lag"]
+    assert lag["velocity_source"] == "vehicle, wander removed"
+    assert lag["velocity_disagreement_m_s"] > 0.01 and 0.8 < lag["velocity_slope"] < 1.25
+    assert lag["vertical_velocity_source"] == "vehicle"
+
+
 def _drifting_height(t_s):
     # PX4 SIH's kind: the height estimate drifts up 0.3 m over the flight, so the vehicle on the
     # ground reads 0.3 m above its start
