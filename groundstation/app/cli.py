@@ -62,6 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--overwrite", action="store_true", help="with --out: replace the run in DIR (its files are "
                                                               "removed first; anything else in DIR refuses)")
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
+    fly.add_argument("--no-plots", action="store_true", help="no plots/ (about 2 s of matplotlib after the landing); "
+                                                             "`gcs report RUN_DIR` draws them later")
     fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
     fly.add_argument("--signing-key-file", metavar="F", help="MAVLink 2 signing key file (64 hex digits or 32 raw "
@@ -307,7 +309,7 @@ def _fly(args: argparse.Namespace) -> int:
     options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
                          dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
-                         console=console, prior_map=prior_map)
+                         console=console, prior_map=prior_map, write_plots=not args.no_plots)
     try:
         result = fly(mission, options)
     except NotReadyError as exc:

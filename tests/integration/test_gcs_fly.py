@@ -162,6 +162,18 @@ def test_map_return_beats_baseline_on_the_jet(jet_map, jet_baseline):
     assert r_map["legs"]["return"]["rmse_m"] < r_base["legs"]["return"]["rmse_m"]
 
 
+def test_no_plots_writes_every_file_but_the_plots_and_report_draws_them_later(tmp_path):
+    proc, out = fly(tmp_path, MISSIONS / "short_jet.yaml", "--no-plots")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    for name in ("flight.csv", "map.npz", "telemetry.tlog", "report.json"):
+        assert (out / name).stat().st_size > 0, name
+    assert not list(out.glob("plots/*.png"))
+    assert "plots/" not in proc.stdout  # the summary lists no plot it did not draw
+    later = gcs("report", str(out))
+    assert later.returncode == 0, later.stderr[-2000:]
+    assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["error.png", "force.png", "topview.png"]
+
+
 def test_still_air_outbound_tracks_within_2_cm(still):
     proc, out = still
     assert proc.returncode == 0, proc.stderr[-2000:]
