@@ -160,6 +160,7 @@ class FlightRunner:
         self.stage_start_ms: int | None = None
         self.pending = None
         self.warnings: list[str] = []
+        self._above_floor = False   # the geofence's floor holds from the first tick above it to the landing
         self.abort_reason: str | None = None
         self.reference: RoundTripReference | None = None
         self.t0_ms: int | None = None
@@ -470,7 +471,9 @@ class FlightRunner:
             self.publisher.legs.add(phase, err)
         self.publish(s, t, ref, phase, err, fd_est, fd_ff, cmd.thrust_n)
         if flying:
-            check_in_flight(self.mission.safety, s.pos_ned_m, err)
+            if not self._above_floor and s.pos_ned_m[2] <= self.mission.safety.geofence_max_ned_m[2]:
+                self._above_floor = True
+            check_in_flight(self.mission.safety, s.pos_ned_m, err, floor=self._above_floor and phase != "land")
 
     def velocity(self, s: TickSample):
         """The velocity this tick flies on: per axis group (horizontal, vertical), the vehicle's, or

@@ -56,10 +56,7 @@ def tick_stream(r: "FlightRunner", s: TickSample) -> None:
             raise Abort(f"no {', '.join(missing)} from the vehicle after {elapsed_s:.1f} s of streaming",
                         land=False)
         return
-    if not r.mission.safety.inside(s.pos_ned_m):
-        sf = r.mission.safety
-        raise Abort(f"vehicle at {[round(float(x), 3) for x in s.pos_ned_m]} is outside the geofence "
-                    f"{list(sf.geofence_min_ned_m)} .. {list(sf.geofence_max_ned_m)}", land=False)
+    check_fence_before_takeoff(r, s.pos_ned_m)
     rate_hz = (r.times.ticks - 1) / elapsed_s if elapsed_s > 0 else 0.0
     if rate_hz < MIN_TICK_RATE_FRACTION / TICK_S:
         r.warnings.append(f"LOCAL_POSITION_NED arrives at {rate_hz:.0f} Hz of vehicle time, not "
@@ -67,6 +64,28 @@ def tick_stream(r: "FlightRunner", s: TickSample) -> None:
     r.yaw_rad = yaw_from_quat(s.q_wxyz)
     r.start_command(mavlink2.MAV_CMD_DO_SET_MODE, *r.profile.offboard_set_mode)
     r.stage = "offboard"
+
+
+def check_fence_before_takeoff(r: "FlightRunner", pos_ned_m) -> None:
+    """Refuse to take off from outside the geofence's sides or above its ceiling; a vehicle below
+    its floor only gets a warning. The floor keeps a flying vehicle off the ground, and a vehicle
+    that stands on the ground is wherever its estimator puts the ground: a real autopilot's local
+    origin is set by its barometer or GNSS height and drifts (PX4 SIH came up with the ground
+    0.52 m below its origin, docs/autopilot.md). ArduPilot's arming checks leave its minimum-
+    altitude fence out for the same reason (``AC_FENCE_ARMING_FENCES`` in AC_Fence.h omits
+    ``AC_FENCE_TYPE_ALT_MIN``). In flight the sides and the ceiling hold all along and the floor
+    from the vehicle's first tick above it until the landing begins, where the ground it goes
+    down to may lie below the floor again (ArduPilot's ``FENCE_AUTOENABLE`` drops its floor for
+    the landing likewise; ``safety.check_in_flight``)."""
+    sf = r.mission.safety
+    lo, hi = sf.geofence_min_ned_m, sf.geofence_max_ned_m
+    where = [round(float(x), 3) for x in pos_ned_m]
+    if not (all(lo[i] <= pos_ned_m[i] <= hi[i] for i in range(2)) and lo[2] <= pos_ned_m[2]):
+        raise Abort(f"vehicle at {where} is outside the geofence {list(lo)} .. {list(hi)}", land=False)
+    if pos_ned_m[2] > hi[2]:
+        r.warnings.append(f"vehicle at {where} stands {pos_ned_m[2] - hi[2]:.2f} m below the geofence floor "
+                          f"(down {hi[2]:g} m): its estimator puts the ground there; the floor holds once the "
+                          f"vehicle has climbed above it, until the landing")
 
 
 def tick_offboard(r: "FlightRunner", s: TickSample) -> None:

@@ -15,6 +15,7 @@ from pymavlink.dialects.v20 import all as mavlink2
 from groundstation.app import cli
 from groundstation.app.flight import FlyOptions, fly
 from groundstation.app.mission import mission_from_dict
+from groundstation.app.safety import Abort
 
 from fake_vehicle import FakeVehicle, FakeVehicleTransport
 
@@ -173,6 +174,31 @@ def test_geofence_breach_aborts(tmp_path):
     result, vehicle = run(tmp_path, m, strong)
     assert result.aborted and result.abort_reason.startswith("geofence breach")
     assert not vehicle.armed
+
+
+def test_a_vehicle_whose_ground_lies_below_the_fence_floor_takes_off_and_is_warned(tmp_path):
+    """PX4's local origin can sit above the ground (SIH: 0.52 m): the vehicle on the ground then
+    reports itself below a +0.5 m floor. It takes off with a warning, as ArduPilot arms with its
+    minimum-altitude fence left out, and the whole fence holds once it has climbed above it."""
+    low = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), height_error=lambda t_s: 0.6)
+    result, vehicle = run(tmp_path, mission(**{"return.mode": "baseline"}), low, name="low")
+    assert not result.aborted, result.abort_reason
+    assert any("0.10 m below the geofence floor" in w for w in result.report["warnings"])
+    aside = FakeVehicle(spawn_ned_m=(0.0, -5.5, 0.0))   # 0.5 m west of the default fence's side
+    result, vehicle = run(tmp_path, mission(), aside, name="aside")
+    assert result.aborted and "is outside the geofence" in result.abort_reason and not vehicle.armed
+    assert rows(result.run_dir) == []
+
+
+def test_the_fence_floor_holds_once_the_vehicle_has_been_above_it(tmp_path):
+    from groundstation.app.safety import check_in_flight
+    from groundstation.app.mission import SafetySpec
+    fence = SafetySpec(geofence_min_ned_m=(-1.0, -1.0, -2.0), geofence_max_ned_m=(1.0, 1.0, 0.5))
+    check_in_flight(fence, (0.0, 0.0, 0.6), 0.0, floor=False)       # still climbing from below it
+    with pytest.raises(Abort, match="geofence breach"):
+        check_in_flight(fence, (0.0, 0.0, 0.6), 0.0, floor=True)
+    with pytest.raises(Abort, match="geofence breach"):
+        check_in_flight(fence, (1.5, 0.0, 0.6), 0.0, floor=False)   # the sides hold all along
 
 
 def test_link_loss_aborts_and_still_writes_the_run(tmp_path):
