@@ -8,9 +8,11 @@ recording, report.json and plots/ once the flight is over (also after an abort).
 
 from __future__ import annotations
 
+import copy
 import datetime as _dt
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,9 +32,10 @@ FLIGHT_FILE = "flight.csv"
 MAP_SAVE_PERIOD_S = 1.0
 """map.npz is rewritten at least this often while recording, on both clocks: once a wall second
 (a crash of the ground station loses at most a second of it) and once a vehicle second (a
-lockstep run at 15x writes 15 a wall second; each save compresses and fsyncs, about 2 ms for a
-25 s record, some 2 % of a lockstep flight). Also saved when the outbound ends and when the
-flight ends."""
+lockstep run at 15x writes 15 a wall second). Each save compresses, writes and fsyncs the file
+and its directory, 2-8 ms on the machines of docs/benchmarks.md, more on a slow disk: the
+refreshes while recording are written by a thread of their own (:class:`MapRefresher`), so the
+50 Hz loop only copies the record. Also saved when the outbound ends and when the flight ends."""
 
 
 def utc_stamp(now: _dt.datetime | None = None) -> str:
@@ -173,6 +176,60 @@ class SetpointTiming:
         }
 
 
+class MapRefresher:
+    """Writes the in-flight refreshes of map.npz from a thread of its own.
+
+    :meth:`submit` hands over a copy of the record (the loop keeps appending to its own) and
+    returns at once, unless the previous refresh is still being written: then it waits for that
+    one first, so every refresh asked for reaches the disk, in order, and at most one write runs
+    beside the loop. The write itself is ``mapfile.save_map`` (atomic, fsynced): its compression
+    and fsyncs release the interpreter lock. :meth:`wait` returns when nothing is left to write;
+    every synchronous save waits first, so an older refresh never lands over a newer file. A
+    refresh that fails is kept as :attr:`error` (the first one) for the run's warnings; the
+    flight goes on.
+    """
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.error: Exception | None = None
+        self._cond = threading.Condition()
+        self._job: tuple[DisturbanceMap, dict] | None = None
+        self._busy = False
+        self._thread: threading.Thread | None = None
+
+    def submit(self, dmap: DisturbanceMap, meta: dict) -> None:
+        with self._cond:
+            while self._job is not None or self._busy:
+                self._cond.wait()
+            self._job = (dmap, meta)
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="map.npz refresh", daemon=True)
+                self._thread.start()
+            self._cond.notify_all()
+
+    def wait(self) -> None:
+        with self._cond:
+            while self._job is not None or self._busy:
+                self._cond.wait()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self._job is None:
+                    self._cond.wait()
+                (dmap, meta), self._job = self._job, None
+                self._busy = True
+            try:
+                mapfile.save_map(self.path, dmap, meta)
+            except Exception as exc:  # noqa: BLE001 - kept for the run's warnings, the flight goes on
+                if self.error is None:
+                    self.error = exc
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+
+
 class RunRecorder:
     """What the flight writes while it flies: flight.csv, one row a tick, and the outbound's
     record with map.npz kept fresh (``MAP_SAVE_PERIOD_S`` on the wall clock and the vehicle's)."""
@@ -186,6 +243,7 @@ class RunRecorder:
         self._saved_wall_s = -math.inf
         self._saved_t_s = -math.inf
         self.timing = SetpointTiming()
+        self.refresher = MapRefresher(self.run_dir / MAP_FILE)
 
     def log(self, row: runlog.FlightRow) -> None:
         self.csv.write(row)
@@ -200,7 +258,9 @@ class RunRecorder:
         self.dmap.append(t_s, pos_ned_m, vel_ned_m_s, force_ned_n, torque_frd_nm)
         now = time.monotonic()
         if now - self._saved_wall_s >= MAP_SAVE_PERIOD_S or t_s - self._saved_t_s >= MAP_SAVE_PERIOD_S:
-            self.save_map()
+            t0 = time.perf_counter()
+            self.refresher.submit(self.dmap.copy(), copy.deepcopy(dict(self.map_meta, samples=len(self.dmap))))
+            self.timing.map_saved(time.perf_counter() - t0)
             self._saved_wall_s = now
             self._saved_t_s = t_s
 
@@ -231,7 +291,9 @@ class RunRecorder:
         return figures
 
     def save_map(self) -> None:
+        """Write map.npz now, in this thread, after any refresh still being written."""
         t0 = time.perf_counter()
+        self.refresher.wait()
         mapfile.save_map(self.run_dir / MAP_FILE, self.dmap, dict(self.map_meta, samples=len(self.dmap)))
         self.timing.map_saved(time.perf_counter() - t0)
 
@@ -239,12 +301,16 @@ class RunRecorder:
         """Close flight.csv and save the map a last time; returns warnings (a map that could not
         be written must not cost the rest of the run)."""
         self.csv.close()
+        self.refresher.wait()
+        warnings = []
+        if self.refresher.error is not None:
+            warnings.append(f"{MAP_FILE} not refreshed while recording: {self.refresher.error}")
         if len(self.dmap):
             try:
                 self.save_map()
             except Exception as exc:  # noqa: BLE001 - any failure is reported, the run stays
-                return [f"{MAP_FILE} not written: {exc}"]
-        return []
+                warnings.append(f"{MAP_FILE} not written: {exc}")
+        return warnings
 
 
 class TickTimes:

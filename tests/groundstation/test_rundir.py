@@ -67,8 +67,9 @@ def sample(recorder, t_s):
     recorder.record(t_s, [0.0, t_s, -1.0], [0.0, 0.1, 0.0], [0.1, 0.0, 0.0], [0.0, 0.0, 0.0])
 
 
-def saved_samples(path):
-    return len(load_map(path))
+def saved_samples(rec):
+    rec.refresher.wait()   # the refreshes are written by a thread of their own
+    return len(load_map(rec.run_dir / rundir.MAP_FILE))
 
 
 def test_the_record_is_saved_once_a_vehicle_second(tmp_path, monkeypatch):
@@ -77,12 +78,12 @@ def test_the_record_is_saved_once_a_vehicle_second(tmp_path, monkeypatch):
     rec = rundir.RunRecorder(tmp_path)
     rec.start_map({"mission": "m"})
     sample(rec, 0.0)
-    assert saved_samples(tmp_path / rundir.MAP_FILE) == 1  # the first sample is saved at once
+    assert saved_samples(rec) == 1  # the first sample is saved at once
     for k in range(1, 50):  # 0.98 s of vehicle time later: not yet
         sample(rec, 0.02 * k)
-    assert saved_samples(tmp_path / rundir.MAP_FILE) == 1
+    assert saved_samples(rec) == 1
     sample(rec, 1.0)
-    assert saved_samples(tmp_path / rundir.MAP_FILE) == 51
+    assert saved_samples(rec) == 51
 
 
 def test_the_record_is_saved_once_a_wall_second(tmp_path, monkeypatch):
@@ -93,7 +94,56 @@ def test_the_record_is_saved_once_a_wall_second(tmp_path, monkeypatch):
     sample(rec, 0.0)
     clock[0] = 1.0  # a second of wall time, 20 ms of vehicle time (a slow real-time link)
     sample(rec, 0.02)
-    assert saved_samples(tmp_path / rundir.MAP_FILE) == 2
+    assert saved_samples(rec) == 2
+
+
+def test_a_refresh_does_not_hold_the_loop_and_none_is_lost_or_reordered(tmp_path, monkeypatch):
+    """The loop hands each refresh over and goes on while it is written; a refresh asked for
+    while the previous one is still being written waits for it, so every vehicle second's record
+    reaches the disk, and a save made in the loop (the outbound's end) lands after them all."""
+    import threading
+    from groundstation.app import mapfile
+    clock = [0.0]
+    monkeypatch.setattr(rundir.time, "monotonic", lambda: clock[0])
+    gate = threading.Event()
+    written = []
+    real_save = mapfile.save_map
+
+    def slow_save(path, dmap, meta=None):
+        gate.wait(5.0)
+        written.append((len(dmap), (meta or {}).get("complete")))
+        return real_save(path, dmap, meta)
+
+    monkeypatch.setattr(mapfile, "save_map", slow_save)
+    rec = rundir.RunRecorder(tmp_path)
+    rec.start_map({"mission": "m"})
+    sample(rec, 0.0)            # handed over; its write waits at the gate
+    assert written == []        # ... and the loop went on
+    releaser = threading.Timer(0.2, gate.set)
+    releaser.start()
+    for k in range(1, 51):      # the refresh at 1.0 s waits for the first write to finish
+        sample(rec, 0.02 * k)
+    rec.complete_map()
+    releaser.join()
+    assert written == [(1, False), (51, False), (51, True)]
+    assert load_map(tmp_path / rundir.MAP_FILE).meta["complete"] is True
+
+
+def test_a_refresh_that_fails_is_a_warning_and_the_flight_goes_on(tmp_path, monkeypatch):
+    from groundstation.app import mapfile
+
+    def failing_save(path, dmap, meta=None):
+        raise mapfile.MapFileError(path, "disk full")
+
+    rec = rundir.RunRecorder(tmp_path)
+    rec.start_map({})
+    monkeypatch.setattr(mapfile, "save_map", failing_save)
+    sample(rec, 0.0)
+    sample(rec, 1.0)
+    monkeypatch.undo()
+    warnings = rec.close()
+    assert len(warnings) == 1 and "not refreshed while recording" in warnings[0] and "disk full" in warnings[0]
+    assert len(load_map(tmp_path / rundir.MAP_FILE)) == 2   # the last save, in the loop, wrote it
 
 
 def test_completing_the_map_marks_it_complete_once(tmp_path):

@@ -77,7 +77,9 @@ def test_gcs_exits_4_with_the_run_written_when_the_vehicle_is_killed(tmp_path):
 
 
 def test_a_ground_station_killed_in_the_outbound_leaves_a_readable_map_missing_at_most_a_second(tmp_path):
-    rig = CrashRig(tmp_path, lockstep=True, outbound_speed_m_s=0.1)
+    # 0.03 m/s: the 1 m outbound lasts 33 vehicle seconds, over 0.8 s of wall time at the 40x a
+    # fast machine flies lockstep at, so the kill 0.5 s after it began falls inside it
+    rig = CrashRig(tmp_path, lockstep=True, outbound_speed_m_s=0.03)
     try:
         assert rig.wait_line("phase outbound"), rig.gcs_lines
         time.sleep(0.5)
