@@ -299,3 +299,54 @@ def test_invert_feeds_the_first_order_inverse_of_the_profile_and_shift_the_recor
         assert ff.lookup_at(t, p, ref).force_ned_n[0] == pytest.approx(a * e * e, abs=2e-4)
     with pytest.raises(MapQueryError, match="lag_compensation"):
         MapFeedForward(m, lag_compensation="predict")
+
+
+def test_invert_shifts_the_dead_time_and_inverts_only_the_first_order_part():
+    """With a dead time d of the lag tau, the feed-forward is f(e + v d) + tau1 f'(e + v d),
+    tau1 = tau - d; on the quadratic profile that is a (e + v d)^2 + 2 a (e + v d) v tau1."""
+    a = 0.5
+    m = line_map(20001, speed=0.01, force=lambda e: (a * e * e, 0.0, 0.0))
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    t0, t1 = ref.phase_times["return"]
+    t = 0.5 * (t0 + t1)
+    p, v, _ = ref.kinematics(t)
+    e, v_e = float(p[1]), float(v[1])
+    tau, dead = 0.25, 0.07
+    inv = MapFeedForward(m, lookup="nearest", lookahead_s=tau, vertical_lookahead_s=0.0, max_distance_m=0.2,
+                         lag_compensation="invert", dead_time_s=dead)
+    x = e + v_e * dead
+    assert inv.lookup_at(t, p, ref).force_ned_n[0] == pytest.approx(a * x * x + 2 * a * x * v_e * (tau - dead), abs=3e-4)
+    with pytest.raises(MapQueryError, match="dead_time_s"):
+        MapFeedForward(m, lookahead_s=0.1, dead_time_s=0.2)
+    with pytest.raises(MapQueryError, match="dead_time_s"):
+        MapFeedForward(m, lookahead_s=0.1, dead_time_s=-0.01)
+
+
+def test_the_inverse_through_the_vehicles_response_gives_back_the_recorded_force():
+    """The feed-forward passed through the response it inverts, a dead time d and a first-order
+    lag tau1 (ArduPilot firmware's fit: 0.07 s and 0.15 s), must give the force the vehicle meets,
+    here a ripple of 0.4 m met at 1 m/s (2.5 Hz, where the lag passes 40 %). Treating the whole
+    lag as first order (dead_time_s 0, the inverse before the split) misses it by far more."""
+    wavelength, amp = 0.4, 0.1
+    m = line_map(20001, speed=0.01, force=lambda e: (amp * math.sin(2 * math.pi * e / wavelength), 0.0, 0.0))
+    ref = RoundTripReference([0, 0, 0], 1.0, [[0, -1.0, -1.0], [0, 1.0, -1.0]], 0.1, 1.0, 1.0)
+    t0, t1 = ref.phase_times["return"]
+    dead, tau1 = 0.07, 0.15
+    errors = {}
+    for d in (dead, 0.0):
+        ff = MapFeedForward(m, lookup="nearest", lookahead_s=dead + tau1, vertical_lookahead_s=0.0,
+                            max_distance_m=0.2, lag_compensation="invert", dead_time_s=d)
+        dt = 0.001
+        ts = np.arange(t0, t1, dt)
+        u = np.array([ff.lookup_at(t, ref.kinematics(t)[0], ref).force_ned_n[0] for t in ts])
+        lag_n = int(round(dead / dt))
+        y = np.zeros_like(u)
+        alpha = dt / (tau1 + dt)
+        for i in range(1, len(u)):             # the vehicle: the command d late, through 1/(1 + tau1 s)
+            y[i] = y[i - 1] + alpha * (u[i - lag_n] if i >= lag_n else u[0]) - alpha * y[i - 1]
+        met = np.array([m.query(ref.kinematics(t)[0], "nearest", 1, 0.2).force_ned_n[0] for t in ts])
+        steady = [i for i, t in enumerate(ts) if abs(ref.kinematics(t)[1][1]) > 0.99 and t - t0 > 5 * tau1 + dead]
+        assert len(steady) > 300
+        errors[d] = float(np.sqrt(np.mean((y[steady] - met[steady]) ** 2)))
+    assert errors[dead] < 0.1 * amp, errors
+    assert errors[0.0] > 3 * errors[dead], errors
