@@ -397,8 +397,7 @@ class FlightRunner:
             self.return_mode = start_return_mode(m.return_leg.mode, ReturnContext(
                 dmap=self._record_for_return(), reference=self.reference,
                 map=MapOptions(mp.lookup, mp.k, mp.max_distance_m, self.timing.leads.lookahead_s, mp.vertical_lookahead_s,
-                               self.timing.leads.lag_compensation(mp.lag_compensation),
-                               self.timing.leads.dead_time_s),
+                               self.timing.leads.lag_compensation(mp.lag_compensation)),
                 residual_cutoff_hz=m.estimator.residual_cutoff_hz, tick_s=TICK_S, mass_kg=m.vehicle.mass_kg,
                 rotor_drag_1_s=m.vehicle.rotor_drag_1_s or 0.0, fd_est_ned_n=fd_est, observer=self.estimate.observer))
         try:

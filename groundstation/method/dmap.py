@@ -348,9 +348,8 @@ LAG_COMPENSATIONS = ("shift", "invert")
 """How the feed-forward meets the vehicle's response lag (MapFeedForward, mission key
 ``map.lag_compensation``)."""
 INVERSION_STEP_FRACTION = 0.25
-"""The ``"invert"`` derivative's step, as a fraction of the first-order part it inverts: lookups
-a quarter of it either side (a centred difference, exact for a profile that is quadratic over
-half of it)."""
+"""The ``"invert"`` derivative's step, as a fraction of the lag: lookups a quarter lag either
+side of now (a centred difference, exact for a profile that is quadratic over half a lag)."""
 
 
 class MapFeedForward:
@@ -381,12 +380,9 @@ class MapFeedForward:
     look-ahead L). ``lag_compensation="shift"`` (the default) feeds forward the record one lag
     ahead, ``f(t + tau)``: right for a force that changes slowly against ``tau``, but a first-order
     lag also loses amplitude at higher rates (|G| = 1/sqrt(1 + (w tau)^2)), which a time shift does
-    not restore. ``"invert"`` feeds forward the inverse of the identified response on the
-    recorded profile along the path: a response ``exp(-d s) / (1 + tau1 s)`` (dead time ``d`` =
-    ``dead_time_s``, first-order part ``tau1 = tau - d``) is undone by ``f(t + d) + tau1
-    df/dt(t + d)`` (the horizontal components; ``df/dt`` the central difference of lookups a
-    quarter of ``tau1`` either side), which the response turns back into ``f(t)`` at every rate.
-    With ``dead_time_s = 0`` the whole lag is treated as first order, ``f(t) + tau df/dt``.
+    not restore. ``"invert"`` feeds forward the first-order inverse of the recorded profile along
+    the path, ``f(t) + tau df/dt`` (the horizontal components; ``df/dt`` the central difference of
+    lookups a quarter lag either side), which the lag turns back into ``f(t)`` at every rate.
     docs/control.md "Lag compensation".
 
     Parameters
@@ -404,16 +400,12 @@ class MapFeedForward:
         Vehicle mass ``m``, kg (> 0; used with ``rotor_drag_1_s``).
     lag_compensation : str
         ``"shift"`` or ``"invert"`` (above).
-    dead_time_s : float
-        The part of ``lookahead_s`` that is dead time, s (0 <= d <= ``lookahead_s``): with
-        ``"invert"`` shifted, not inverted (above); unused by ``"shift"``.
     """
 
     def __init__(self, dmap: DisturbanceMap, lookup: str = DEFAULT_LOOKUP, k: int = DEFAULT_K,
                  max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M, lookahead_s: float = DEFAULT_LOOKAHEAD_S,
                  vertical_lookahead_s: float | None = None, power: float = DEFAULT_IDW_POWER,
-                 rotor_drag_1_s: float = 0.0, mass_kg: float = 1.0, lag_compensation: str = "shift",
-                 dead_time_s: float = 0.0):
+                 rotor_drag_1_s: float = 0.0, mass_kg: float = 1.0, lag_compensation: str = "shift"):
         if lookup not in LOOKUPS:
             raise MapQueryError(f"MapFeedForward(): lookup must be one of {LOOKUPS}, got {lookup!r}")
         if lag_compensation not in LAG_COMPENSATIONS:
@@ -421,12 +413,9 @@ class MapFeedForward:
                                 f"got {lag_compensation!r}")
         self.lag_compensation = lag_compensation
         for name, value in (("lookahead_s", lookahead_s), ("vertical_lookahead_s", vertical_lookahead_s),
-                            ("rotor_drag_1_s", rotor_drag_1_s), ("dead_time_s", dead_time_s)):
+                            ("rotor_drag_1_s", rotor_drag_1_s)):
             if value is not None and not (math.isfinite(value) and value >= 0.0):
                 raise MapQueryError(f"MapFeedForward(): {name} must be >= 0, got {value}")
-        if dead_time_s > lookahead_s:
-            raise MapQueryError(f"MapFeedForward(): dead_time_s ({dead_time_s}) must not exceed "
-                                f"lookahead_s ({lookahead_s})")
         if not (math.isfinite(mass_kg) and mass_kg > 0.0):
             raise MapQueryError(f"MapFeedForward(): mass_kg must be > 0, got {mass_kg}")
         self.dmap = dmap
@@ -438,7 +427,6 @@ class MapFeedForward:
         self.vertical_lookahead_s = self.lookahead_s if vertical_lookahead_s is None else float(vertical_lookahead_s)
         self.rotor_drag_1_s = float(rotor_drag_1_s)
         self.mass_kg = float(mass_kg)
-        self.dead_time_s = float(dead_time_s)
         dmap.build_index()
 
     def query_point(self, t_s: float, pos_ned_m: Sequence[float], reference, lookahead_s: float) -> np.ndarray:
@@ -465,15 +453,14 @@ class MapFeedForward:
         ``pos_ned_m`` moving at ``vel_ned_m_s`` (``None``: no speed correction); ``None`` when the
         horizontal query finds nothing within range (the vertical query falling out of range
         alone leaves the vertical component at zero). With ``lag_compensation="invert"`` the
-        inverse of the response on the profile (class docstring); where a lookup a quarter of the
-        first-order part either side finds nothing, the shifted lookup."""
-        dead = self.dead_time_s
-        tau = self.lookahead_s - dead   # the first-order part; the dead time is shifted
+        first-order inverse of the profile (class docstring); where a lookup a quarter lag either
+        side finds nothing, the shifted lookup."""
+        tau = self.lookahead_s
         if self.lag_compensation == "invert" and tau > 0.0:
             h = INVERSION_STEP_FRACTION * tau
-            s0 = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, dead)
-            sp = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, dead + h)
-            sm = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, dead - h)
+            s0 = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, 0.0)
+            sp = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, h)
+            sm = self._lookup_ahead(t_s, pos_ned_m, reference, vel_ned_m_s, -h)
             if s0 is not None and sp is not None and sm is not None:
                 force = s0.force_ned_n.copy()
                 force[:2] += tau * (sp.force_ned_n[:2] - sm.force_ned_n[:2]) / (2.0 * h)

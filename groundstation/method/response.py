@@ -255,14 +255,6 @@ class LeadSchedule:
             return "none: lag not identified"
         return "none: the design lag" if not self.adopted else "none: the first-order part is no slower than the design's"
 
-    @property
-    def dead_time_s(self) -> float:
-        """The identified lag's dead time where the look-ahead is that lag (adopted, the mission
-        giving none), else 0: what ``"invert"`` shifts rather than inverts (dmap.MapFeedForward)."""
-        if not self.adopted or self.mission_lookahead_s is not None:
-            return 0.0
-        return max(0.0, min(self.fit.lag_s - self.fit.tau_s, self.lookahead_s))
-
     def lag_compensation(self, mode: str) -> str:
         """The map's lag compensation for mission ``map.lag_compensation`` ``mode``: "auto" is
         "invert" where the identified lag is adopted and the mission left the look-ahead to it
@@ -284,7 +276,6 @@ class LeadSchedule:
                 "acc_lead_s": float(self.acc_lead_s),
                 "acc_lead_source": "mission" if self.mission_acc_lead_s is not None else self.source,
                 "lookahead_s": float(self.lookahead_s),
-                "lookahead_dead_time_s": float(self.dead_time_s),
                 "lookahead_source": "mission" if self.mission_lookahead_s is not None else self.source}
 
 

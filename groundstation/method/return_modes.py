@@ -64,7 +64,6 @@ class MapOptions:
     lookahead_s: float
     vertical_lookahead_s: float
     lag_compensation: str = "shift"  # dmap.MapFeedForward
-    dead_time_s: float = 0.0  # the look-ahead's dead time, shifted not inverted (dmap.MapFeedForward)
 
 
 @dataclass(frozen=True)
@@ -142,7 +141,7 @@ class MapReturn:
             estimator = ReturnForceEstimator(ctx.residual_cutoff_hz, ctx.tick_s, initial_estimate_ned_n=ctx.fd_est_ned_n)
         feed_forward = MapFeedForward(ctx.dmap, m.lookup, m.k, m.max_distance_m, m.lookahead_s,
                                       m.vertical_lookahead_s, rotor_drag_1_s=ctx.rotor_drag_1_s, mass_kg=ctx.mass_kg,
-                                      lag_compensation=m.lag_compensation, dead_time_s=m.dead_time_s)
+                                      lag_compensation=m.lag_compensation)
         return cls(feed_forward, estimator, ctx.reference)
 
     def force(self, tick: ReturnTick) -> ReturnForce:

@@ -89,24 +89,6 @@ def test_the_mission_overrides_and_the_default_holds_until_identified():
     assert fixed.as_dict()["acc_lead_source"] == "mission" and "identified" in leads.as_dict()["lookahead_source"]
 
 
-def test_the_inverse_shifts_the_identified_dead_time_only_where_the_lag_is_the_look_ahead():
-    leads = LeadSchedule(TICK_S, default_s=0.11)
-    assert leads.dead_time_s == 0.0                          # nothing identified
-    leads.estimator = simulate(0.15, 0.06)
-    fit = leads.refit()
-    assert leads.adopted and leads.dead_time_s == pytest.approx(fit.lag_s - fit.tau_s)
-    assert leads.as_dict()["lookahead_dead_time_s"] == pytest.approx(leads.dead_time_s)
-    assert 0.04 < leads.dead_time_s < 0.11                  # the 60 ms plus the hold's half tick
-    fixed = LeadSchedule(TICK_S, default_s=0.11, lookahead_s=0.2)
-    fixed.estimator = leads.estimator
-    fixed.refit()
-    assert fixed.dead_time_s == 0.0                          # the mission's look-ahead is inverted whole
-    near = LeadSchedule(TICK_S, default_s=0.12)
-    near.estimator = simulate(0.1, 0.0)
-    near.refit()
-    assert not near.adopted and near.dead_time_s == 0.0
-
-
 def test_a_lag_within_one_tick_of_the_design_keeps_the_design():
     near = LeadSchedule(TICK_S, default_s=0.12)
     near.estimator = simulate(0.1, 0.0)  # 0.11 s
