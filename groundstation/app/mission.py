@@ -22,7 +22,9 @@ acceleration is fed forward), ``estimator.residual_cutoff_hz`` (eq. 10's residua
 observer that fuses eq. 7 with the position, ``method.observer``; false flies the paper's
 low-pass filters),
 ``map.vertical_lookahead_s`` (look-ahead of the vertical force), ``map.lag_compensation`` and
-``map.delay_compensation`` (the record moved back by its estimate's delay; docs/control.md) and ``signing_key_file`` (MAVLink 2
+``map.delay_compensation`` (the record moved back by its estimate's delay; docs/control.md),
+``map.response_smoothing`` (the record low-passed to the vehicle's response at the return's
+speed) and ``signing_key_file`` (MAVLink 2
 signing; a relative path is relative to the mission file).
 """
 
@@ -193,6 +195,10 @@ class MapSpec:
     # (the force recorded at a place is the one met a delay earlier; docs/control.md "Where the
     # record was taken"); false feeds it where it was recorded
     delay_compensation: bool = True
+    # low-pass the record along the path to the vehicle's response at the return's speed (a
+    # Gaussian of sigma sqrt(ln 2) v_return tau, dmap.response_smoothing_sigma_m; docs/control.md
+    # "Smoothing the record to the vehicle's response"); false feeds it as recorded
+    response_smoothing: bool = True
 
 
 @dataclass(frozen=True)

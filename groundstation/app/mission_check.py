@@ -199,6 +199,7 @@ _MAP = Record(MapSpec, {
     "vertical_lookahead_s": Number(ge=0.0, le=MAX_LOOKAHEAD_S),
     "lag_compensation": Choice(("auto",) + LAG_COMPENSATIONS),
     "delay_compensation": _flag,
+    "response_smoothing": _flag,
 })
 _SAFETY = Record(SafetySpec, {
     "geofence_min_ned_m": _POINT,

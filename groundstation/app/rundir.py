@@ -367,6 +367,7 @@ class FlightFacts:
     # the autopilot's local position minus the simulator's TRUE_POS at take-off, m NED (a firmware rig)
     truth_frame_offset_m: tuple[float, float, float] | None = None
     record_delay_s: float | None = None  # how far back the record was moved for the return, s (None: not moved)
+    record_smoothing_m: float | None = None  # the record's smoothing sigma along the path, m (None: not smoothed)
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -399,6 +400,7 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                 "vertical_lookahead_s": mission.map.vertical_lookahead_s,
                 "lag_compensation": (facts.response_lag or {}).get("lag_compensation", mission.map.lag_compensation),
                 "delay_compensation_s": facts.record_delay_s,
+                "response_smoothing_m": facts.record_smoothing_m,
                 "samples": facts.map_samples, "trips": facts.trips},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,

@@ -49,6 +49,7 @@ from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
 from groundstation.method import estimation
 from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
+from groundstation.method.dmap import response_smoothing_sigma_m
 from groundstation.method.frames import euler_to_quat
 from groundstation.method.hover import WINDOW_S as HOVER_WINDOW_S, HoverThrustScale
 from groundstation.method.observer import DisturbanceObserver, ObserverInput
@@ -185,6 +186,8 @@ class FlightRunner:
         self._velocity_tick: tuple[TickSample, tuple] | None = None  # this tick's sample and velocity
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
         self.record_delay_s: float | None = None  # the record's delay compensated on the return, s
+        self.record_smoothing_m: float | None = None  # the record's smoothing sigma on the return, m
+        self._return_record = None  # the record the return feeds forward, once prepared
         self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -407,17 +410,38 @@ class FlightRunner:
             raise Abort(str(exc)) from None
 
     def _record_for_return(self):
-        """The record the return feeds forward: with ``map.delay_compensation``, moved back along
-        the path by the delay of the estimate that recorded it (the observer's ramp lag with the
-        noise it measured, or the paper's low-pass's), since the force recorded at a place is the
-        one met that long before (docs/control.md "Where the record was taken")."""
+        """The record the return feeds forward, prepared at the hold (or now, with no hold)."""
+        if self._return_record is None:
+            self._return_record = self._prepare_return_record()
+        return self._return_record
+
+    def _prepare_return_record(self):
+        """With ``map.delay_compensation``, the record moved back along the path by the delay of
+        the estimate that recorded it (the observer's ramp lag with the noise it measured, or the
+        paper's low-pass's), since the force recorded at a place is the one met that long before
+        (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, then
+        low-passed along the path to the vehicle's response at the return's speed
+        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now).
+        Some 20 ms of CPU for a 25 s record: done at the hold, where a late setpoint does no harm."""
         dmap = self.files.dmap
-        if self.mission.return_leg.mode != "map" or not self.mission.map.delay_compensation:
+        mp = self.mission.map
+        if self.mission.return_leg.mode != "map":
             return dmap
-        if self.record_delay_s is None:  # no hold at B: taken now
-            self._take_record_delay()
-        self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
-        return dmap.lag_compensated(self.record_delay_s)
+        if mp.delay_compensation:
+            if self.record_delay_s is None:  # no hold at B: taken now
+                self._take_record_delay()
+            self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
+            dmap = dmap.lag_compensated(self.record_delay_s)
+        if mp.response_smoothing:
+            lag_s, speed = self.timing.leads.lookahead_s, self.mission.return_leg.speed_m_s
+            sigma = response_smoothing_sigma_m(speed, lag_s)
+            if sigma > 0.0:
+                dmap = dmap.smoothed_along_path(sigma)
+                self.record_smoothing_m = sigma
+                self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
+                         f"{lag_s:.3f} s response at the return's {speed:g} m/s)")
+        dmap.build_index()
+        return dmap
 
     def _take_record_delay(self) -> None:
         """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the
@@ -464,6 +488,8 @@ class FlightRunner:
             if (self.record_delay_s is None and self.mission.map.delay_compensation
                     and self.mission.return_leg.mode == "map"):
                 self._take_record_delay()
+            elif self._return_record is None and self.files.map_complete and self.mission.return_leg.mode == "map":
+                self._return_record = self._prepare_return_record()   # a tick after the delay's
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self.log(s, t, ref, phase, fd_est, fd_ff, tau)
@@ -586,4 +612,4 @@ class FlightRunner:
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
                                   thrust_scale=self.hover.as_dict() if self.hover is not None else None,
                                   trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m,
-                                  record_delay_s=self.record_delay_s)
+                                  record_delay_s=self.record_delay_s, record_smoothing_m=self.record_smoothing_m)

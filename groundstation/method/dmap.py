@@ -79,6 +79,22 @@ _EXACT_HIT_M = 1e-12
 _INITIAL_CAPACITY = 1024
 
 
+def response_smoothing_sigma_m(speed_m_s: float, lag_s: float) -> float:
+    """The record's smoothing along the path for a return at ``speed_m_s`` by a vehicle whose
+    thrust-direction response lags by ``lag_s`` (first order), m: ``sqrt(ln 2) v tau``.
+
+    The vehicle passes a wavelength ``lambda`` of the record in ``lambda / v`` seconds, and its
+    response ``1 / (1 + tau s)`` passes that rate at half power where ``2 pi v / lambda = 1 /
+    tau``. A Gaussian average over the arc length with this sigma has its half-power point at the
+    same wavenumber (``exp(-k^2 sigma^2 / 2) = 1 / sqrt(2)`` at ``k = sqrt(ln 2) / sigma``): the
+    record then carries no detail finer than the vehicle can follow on the return, where what
+    is finer is mostly the estimate's noise and the turbulence of the moment it was recorded
+    (docs/control.md "Smoothing the record to the vehicle's response")."""
+    if not (math.isfinite(speed_m_s) and speed_m_s >= 0.0 and math.isfinite(lag_s) and lag_s >= 0.0):
+        raise MapQueryError(f"response_smoothing_sigma_m(): speed_m_s and lag_s must be >= 0, got {speed_m_s}, {lag_s}")
+    return math.sqrt(math.log(2.0)) * speed_m_s * lag_s
+
+
 class MapQueryError(ValueError):
     """An invalid lookup option or query point."""
 
