@@ -197,7 +197,8 @@ class MapSpec:
     delay_compensation: bool = True
     # low-pass the record along the path to the vehicle's response at the return's speed (a
     # Gaussian of sigma sqrt(ln 2) v_return tau, dmap.response_smoothing_sigma_m; docs/control.md
-    # "Smoothing the record to the vehicle's response"); false feeds it as recorded
+    # "Smoothing the record to the vehicle's response") where the lag compensation is the shift;
+    # false feeds it as recorded
     response_smoothing: bool = True
 
 

@@ -421,7 +421,9 @@ class FlightRunner:
         paper's low-pass's), since the force recorded at a place is the one met that long before
         (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, then
         low-passed along the path to the vehicle's response at the return's speed
-        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now).
+        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now),
+        where the feed-forward shifts the record (the response then passes no finer detail); an
+        inverted record is fed to restore that detail, and is left as it is.
         Some 20 ms of CPU for a 25 s record: done at the hold, where a late setpoint does no harm."""
         dmap = self.files.dmap
         mp = self.mission.map
@@ -432,7 +434,7 @@ class FlightRunner:
                 self._take_record_delay()
             self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
             dmap = dmap.lag_compensated(self.record_delay_s)
-        if mp.response_smoothing:
+        if mp.response_smoothing and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
             lag_s, speed = self.timing.leads.lookahead_s, self.mission.return_leg.speed_m_s
             sigma = response_smoothing_sigma_m(speed, lag_s)
             if sigma > 0.0:

@@ -299,3 +299,20 @@ def test_invert_feeds_the_first_order_inverse_of_the_profile_and_shift_the_recor
         assert ff.lookup_at(t, p, ref).force_ned_n[0] == pytest.approx(a * e * e, abs=2e-4)
     with pytest.raises(MapQueryError, match="lag_compensation"):
         MapFeedForward(m, lag_compensation="predict")
+
+
+def test_the_response_smoothing_halves_the_power_where_the_vehicles_response_does():
+    """sigma = sqrt(ln 2) v tau: a record ripple of the wavelength the vehicle passes at half
+    power on the return (2 pi v / lambda = 1 / tau) keeps 1/sqrt(2) of its amplitude."""
+    from groundstation.method.dmap import response_smoothing_sigma_m
+    v, tau = 1.0, 0.11
+    sigma = response_smoothing_sigma_m(v, tau)
+    assert sigma == pytest.approx(0.0916, abs=1e-4)
+    wavelength = 2 * math.pi * v * tau                       # 0.69 m
+    m = line_map(20001, speed=0.01, force=lambda e: (math.sin(2 * math.pi * e / wavelength), 0.0, 0.0))
+    smooth = m.smoothed_along_path(sigma).arrays()["force_ned_n"][:, 0]
+    inner = slice(5000, 15000)                               # away from the record's ends
+    assert np.abs(smooth[inner]).max() == pytest.approx(1 / math.sqrt(2), abs=0.01)
+    assert response_smoothing_sigma_m(2.0, 0.0) == 0.0
+    with pytest.raises(MapQueryError, match="must be >= 0"):
+        response_smoothing_sigma_m(-1.0, 0.1)

@@ -67,6 +67,8 @@ BAD = [
     ("bad-k", _with(**{"map.k": 0}), "map.k", "must be >= 1"),
     ("delay-compensation-not-a-flag", _with(**{"map.delay_compensation": "yes"}), "map.delay_compensation",
      "must be true or false"),
+    ("response-smoothing-not-a-flag", _with(**{"map.response_smoothing": 1}), "map.response_smoothing",
+     "must be true or false"),
     ("wrong-vector-length", _with(**{"route.a_ned_m": [0.0, 1.0]}), "route.a_ned_m", "must have 3 components, got 2"),
     ("vector-not-a-list", _with(**{"controller.kp": 4.0}), "controller.kp", "must be a list of 3 numbers"),
     ("non-finite", "name: t\nroute: {a_ned_m: [0, -1, -1], b_ned_m: [0, 1, -1]}\nhold_at_b_s: .nan\n",
@@ -175,6 +177,7 @@ def test_defaults_are_design_and_method_values():
     # the look-ahead and the acceleration lead default to the vehicle's identified response lag
     assert m.map.lookahead_s is None and m.controller.acc_lead_s is None
     assert m.map.delay_compensation is True  # the record moved back by its estimate's delay
+    assert m.map.response_smoothing is True  # the record low-passed to the vehicle's response
     assert m.ready_timeout_s == DEFAULT_READY_TIMEOUT_S
     assert (m.outbound.speed_m_s, m.return_leg.speed_m_s, m.return_leg.mode) == (0.1, 1.0, "map")
     assert (m.safety.max_tracking_error_m, m.safety.link_timeout_s) == (0.6, 0.5)

@@ -98,6 +98,12 @@ def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
     obs._noise_var = np.array(r["estimator"]["accel_noise_m_s2"]) ** 2
     assert r["map"]["delay_compensation_s"] == pytest.approx(obs.ramp_lag_s(), rel=0.05)
     assert "record moved back" in proc.stdout
+    # and smoothed along the path to the vehicle's response at the return's speed (the design lag,
+    # shifted: windback's own vehicle)
+    assert r["map"]["lag_compensation"] == "shift"
+    assert r["map"]["response_smoothing_m"] == pytest.approx(
+        math.sqrt(math.log(2.0)) * r["legs"]["return"]["speed_m_s"] * r["map"]["lookahead_s"])
+    assert "record smoothed along the path over 9.2 cm" in proc.stdout
 
 
 def test_the_design_vehicle_keeps_the_design_leads(jet_map):
@@ -156,6 +162,7 @@ def test_map_return_beats_baseline_on_the_jet(jet_map, jet_baseline):
     assert p_map.returncode == 0 and p_base.returncode == 0, p_base.stderr[-2000:]
     r_map, r_base = report(out_map), report(out_base)
     assert r_base["map"]["delay_compensation_s"] is None  # baseline feeds nothing forward
+    assert r_base["map"]["response_smoothing_m"] is None
     if r_map["link"]["setpoint_resends"] == 0 and r_base["link"]["setpoint_resends"] == 0:
         # same seed, same commands on the same ticks: the outbound legs are identical (lockstep)
         assert r_map["legs"]["outbound"]["rmse_m"] == r_base["legs"]["outbound"]["rmse_m"]
