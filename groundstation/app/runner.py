@@ -187,7 +187,8 @@ class FlightRunner:
         self.accel_noise: tuple[tuple[float, float, float], float] | None = None  # at the return's start
         self.record_delay_s: float | None = None  # the record's delay compensated on the return, s
         self.record_smoothing_m: float | None = None  # the record's smoothing sigma on the return, m
-        self._return_record = None  # the record the return feeds forward, once prepared
+        self._return_records = None  # the records the return may feed forward, once prepared
+        self._smoothing_lag_s = 0.0  # the lag the smoothed record's sigma was derived from, s
         self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -410,40 +411,49 @@ class FlightRunner:
             raise Abort(str(exc)) from None
 
     def _record_for_return(self):
-        """The record the return feeds forward, prepared at the hold (or now, with no hold)."""
-        if self._return_record is None:
-            self._return_record = self._prepare_return_record()
-        return self._return_record
+        """The record the return feeds forward (prepared at the hold, or now with no hold): the
+        smoothed one where the return's lag compensation, decided now that the return refitted
+        the lag, is the shift; the record as moved back where it is the inverse."""
+        if self._return_records is None:
+            self._return_records = self._prepare_return_records()
+        moved, smoothed, sigma = self._return_records
+        mp = self.mission.map
+        if smoothed is not None and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
+            self.record_smoothing_m = sigma
+            self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
+                     f"{self._smoothing_lag_s:.3f} s response at the return's {self.mission.return_leg.speed_m_s:g} m/s)")
+            return smoothed
+        return moved
 
-    def _prepare_return_record(self):
+    def _prepare_return_records(self):
         """With ``map.delay_compensation``, the record moved back along the path by the delay of
         the estimate that recorded it (the observer's ramp lag with the noise it measured, or the
         paper's low-pass's), since the force recorded at a place is the one met that long before
-        (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, then
-        low-passed along the path to the vehicle's response at the return's speed
-        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now),
+        (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, also a
+        copy low-passed along the path to the vehicle's response at the return's speed
+        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now), fed
         where the feed-forward shifts the record (the response then passes no finer detail); an
-        inverted record is fed to restore that detail, and is left as it is.
-        Some 20 ms of CPU for a 25 s record: done at the hold, where a late setpoint does no harm."""
+        inverted record is fed to restore that detail, and is fed unsmoothed. Returns (moved,
+        smoothed or None, sigma). Some 20 ms of CPU for a 25 s record: done at the hold, where a
+        late setpoint does no harm."""
         dmap = self.files.dmap
         mp = self.mission.map
         if self.mission.return_leg.mode != "map":
-            return dmap
+            return dmap, None, None
         if mp.delay_compensation:
             if self.record_delay_s is None:  # no hold at B: taken now
                 self._take_record_delay()
             self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
             dmap = dmap.lag_compensated(self.record_delay_s)
-        if mp.response_smoothing and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
-            lag_s, speed = self.timing.leads.lookahead_s, self.mission.return_leg.speed_m_s
-            sigma = response_smoothing_sigma_m(speed, lag_s)
-            if sigma > 0.0:
-                dmap = dmap.smoothed_along_path(sigma)
-                self.record_smoothing_m = sigma
-                self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
-                         f"{lag_s:.3f} s response at the return's {speed:g} m/s)")
         dmap.build_index()
-        return dmap
+        smoothed, sigma = None, None
+        if mp.response_smoothing:
+            self._smoothing_lag_s = self.timing.leads.lookahead_s
+            sigma = response_smoothing_sigma_m(self.mission.return_leg.speed_m_s, self._smoothing_lag_s)
+            if sigma > 0.0:
+                smoothed = dmap.smoothed_along_path(sigma)
+                smoothed.build_index()
+        return dmap, smoothed, sigma
 
     def _take_record_delay(self) -> None:
         """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the
@@ -490,8 +500,8 @@ class FlightRunner:
             if (self.record_delay_s is None and self.mission.map.delay_compensation
                     and self.mission.return_leg.mode == "map"):
                 self._take_record_delay()
-            elif self._return_record is None and self.files.map_complete and self.mission.return_leg.mode == "map":
-                self._return_record = self._prepare_return_record()   # a tick after the delay's
+            elif self._return_records is None and self.files.map_complete and self.mission.return_leg.mode == "map":
+                self._return_records = self._prepare_return_records()   # a tick after the delay's
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self.log(s, t, ref, phase, fd_est, fd_ff, tau)
