@@ -23,7 +23,7 @@ from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
 from groundstation.app.mission import Mission
 from groundstation.app.runner import FlightRunner
 from groundstation.app.safety import Abort
-from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port
+from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, reserve_udp_port
 from groundstation.app.stop_signals import interrupt_reason
 from groundstation.link.connection import Connection, LinkError, PymavlinkTransport, load_signing_key
 from groundstation.link.profiles import get_profile
@@ -150,12 +150,14 @@ def _open_link(mission: Mission, options: FlyOptions, key_file: str | None, say)
         transport = PymavlinkTransport("udpin:127.0.0.1:0")
         port = transport.local_port
         a = mission.route.a_ned_m
+        gcs_sink = reserve_udp_port()  # held while the child runs: no other flight can bind it
         cfg = SitlConfig(world=mission.sitl.world, seed=mission.sitl.seed, api_url=f"udpout:127.0.0.1:{port}",
-                         gcs_url=f"udpout:127.0.0.1:{free_udp_port()}", spawn_ned_m=(a[0], a[1]),
+                         gcs_url=f"udpout:127.0.0.1:{gcs_sink.getsockname()[1]}", spawn_ned_m=(a[0], a[1]),
                          lockstep=options.lockstep, signing_key_file=key_file, link_loss=mission.sitl.link_loss,
                          link_delay_ms=mission.sitl.link_delay_ms, link_jitter_ms=mission.sitl.link_jitter_ms,
                          vibration=mission.sitl.vibration, params=mission.sitl.airframe)
         sitl = SitlProcess(cfg, list(options.sitl_command) if options.sitl_command else None)
+        sitl.reserved.append(gcs_sink)
         radio = (f", radio {cfg.link_delay_ms:g} +- {cfg.link_jitter_ms:g} ms each way, {100 * cfg.link_loss:g} % loss"
                  if cfg.link_loss or cfg.link_delay_ms or cfg.link_jitter_ms else "")
         say(f"starting sitl: world {cfg.world}, seed {cfg.seed}{', lockstep' if cfg.lockstep else ''}{radio}"

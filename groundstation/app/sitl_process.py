@@ -50,6 +50,23 @@ def sitl_command() -> list[str]:
     return [sys.executable, "-m", "sitl_vehicle.wire.cli"]
 
 
+def reserve_udp_port(host: str = "127.0.0.1") -> socket.socket:
+    """A UDP socket bound to a free port on ``host`` and kept open, so the port stays taken. A
+    port only looked up and released (:func:`free_udp_port`) can be handed by the kernel to the
+    next ``bind(0)`` of another process. Seen in a test run of ``gcs experiment --jobs 2``: one
+    flight's ground station bound the port another flight's SITL sent its GCS link to, received
+    that vehicle's LOCAL_POSITION_NED beside its own (time going backwards 128 times in its
+    telemetry.tlog) and answered it, and both flights aborted. Nothing reads the reserved
+    socket: what arrives is dropped once its buffer is full."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind((host, 0))
+    except OSError:
+        s.close()
+        raise
+    return s
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port free on ``host`` right now (bound and released; the caller binds it next)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -106,6 +123,7 @@ class SitlProcess:
         self.log_path = Path(log_path)
         self.proc: subprocess.Popen | None = None
         self.returncode: int | None = None
+        self.reserved: list[socket.socket] = []  # ports held for the child's links, closed by stop()
 
     def start(self) -> "SitlProcess":
         log = open(self.log_path, "wb")
@@ -136,7 +154,15 @@ class SitlProcess:
         return " | ".join(line.strip() for line in text[-lines:] if line.strip())
 
     def stop(self) -> int | None:
-        """Terminate (SIGTERM), then kill after STOP_TIMEOUT_S; returns the exit code."""
+        """Terminate (SIGTERM), then kill after STOP_TIMEOUT_S; returns the exit code. The ports
+        held for the child's links are released once it is gone."""
+        try:
+            return self._stop()
+        finally:
+            while self.reserved:
+                self.reserved.pop().close()
+
+    def _stop(self) -> int | None:
         proc = self.proc
         if proc is None:
             return None

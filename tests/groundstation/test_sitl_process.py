@@ -73,6 +73,27 @@ def test_sitl_is_found_beside_python_then_on_path_then_run_as_a_module(tmp_path,
     assert sitl_command() == [str(beside)]
 
 
+def test_a_reserved_port_stays_taken_until_the_child_is_stopped():
+    """The SITL's GCS link goes to a port the flight holds: a looked-up port, released, can be
+    handed to another flight's bind(0) and so receive this vehicle's stream."""
+    import socket
+    from groundstation.app.sitl_process import reserve_udp_port
+    held = reserve_udp_port()
+    port = held.getsockname()[1]
+    other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    with pytest.raises(OSError):
+        other.bind(("127.0.0.1", port))
+    sitl = SitlProcess(SitlConfig(world="still", seed=0, api_url="udpout:127.0.0.1:9", gcs_url=f"udpout:127.0.0.1:{port}",
+                                  spawn_ned_m=(0.0, 0.0)), command=[sys.executable, "-c", "pass"])
+    sitl.reserved.append(held)
+    sitl.start()
+    sitl.stop()
+    sitl.cleanup_log()
+    assert held.fileno() == -1 and sitl.reserved == []      # released with the child
+    other.bind(("127.0.0.1", port))
+    other.close()
+
+
 def test_free_udp_port_can_be_bound_at_once():
     port = free_udp_port()
     assert 1 <= port <= 65535
