@@ -37,6 +37,9 @@ from sitl_vehicle.firmware.physics import FirmwarePhysics
 from sitl_vehicle.firmware.truth import TruthLink
 from sitl_vehicle.wire.geo import LocalProjection
 
+_PEER_GONE = (BrokenPipeError, ConnectionResetError, ConnectionAbortedError)
+"""What a send or a read raises once PX4 has closed its end of the simulator connection."""
+
 SENSOR_PERIOD_US = 4000
 """HIL_SENSOR period, us: 250 Hz, the IMU rate of PX4's Gazebo Iris and PX4's simulator default."""
 GPS_PERIOD_US = 100_000
@@ -166,6 +169,10 @@ class Px4Bridge:
         assert self._conn is not None
         try:
             self._conn.sendall(msg.pack(self._mav))
+        except _PEER_GONE:
+            # PX4 exited: whether a send or the next read notices first is a race of the two
+            # ends; either way it is the same event
+            raise FirmwareLinkError("PX4 closed the simulator connection") from None
         except OSError as exc:
             raise FirmwareLinkError(f"PX4's simulator connection failed: {exc}") from None
 
@@ -207,6 +214,8 @@ class Px4Bridge:
                 continue
             try:
                 data = conn.recv(65536)
+            except _PEER_GONE:
+                raise FirmwareLinkError("PX4 closed the simulator connection") from None
             except OSError as exc:
                 raise FirmwareLinkError(f"PX4's simulator connection failed: {exc}") from None
             if not data:
