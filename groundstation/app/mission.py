@@ -209,9 +209,12 @@ class SafetySpec:
     max_tracking_error_m: float = DEFAULT_MAX_TRACKING_ERROR_M
     link_timeout_s: float = DEFAULT_LINK_TIMEOUT_S
 
-    def inside(self, pos_ned_m) -> bool:
+    def inside(self, pos_ned_m, floor: bool = True) -> bool:
+        """Within the geofence; ``floor`` False leaves its floor (the largest down) out: a vehicle
+        on the ground below it before take-off, or landing to that ground (safety.check_in_flight)."""
         lo, hi = self.geofence_min_ned_m, self.geofence_max_ned_m
-        return all(lo[i] <= pos_ned_m[i] <= hi[i] for i in range(3))
+        return (all(lo[i] <= pos_ned_m[i] <= hi[i] for i in range(2))
+                and lo[2] <= pos_ned_m[2] and (not floor or pos_ned_m[2] <= hi[2]))
 
 
 @dataclass(frozen=True)

@@ -188,7 +188,6 @@ class FlightRunner:
         self.record_delay_s: float | None = None  # the record's delay compensated on the return, s
         self.record_smoothing_m: float | None = None  # the record's smoothing sigma on the return, m
         self._return_records = None  # the records the return may feed forward, once prepared
-        self._smoothing_lag_s = 0.0  # the lag the smoothed record's sigma was derived from, s
         self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -416,12 +415,12 @@ class FlightRunner:
         the lag, is the shift; the record as moved back where it is the inverse."""
         if self._return_records is None:
             self._return_records = self._prepare_return_records()
-        moved, smoothed, sigma = self._return_records
+        moved, smoothed, sigma, lag_s = self._return_records
         mp = self.mission.map
         if smoothed is not None and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
             self.record_smoothing_m = sigma
             self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
-                     f"{self._smoothing_lag_s:.3f} s response at the return's {self.mission.return_leg.speed_m_s:g} m/s)")
+                     f"{lag_s:.3f} s response at the return's {self.mission.return_leg.speed_m_s:g} m/s)")
             return smoothed
         return moved
 
@@ -434,26 +433,25 @@ class FlightRunner:
         (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now), fed
         where the feed-forward shifts the record (the response then passes no finer detail); an
         inverted record is fed to restore that detail, and is fed unsmoothed. Returns (moved,
-        smoothed or None, sigma). Some 20 ms of CPU for a 25 s record: done at the hold, where a
+        smoothed or None, sigma, the lag sigma came from). Some 20 ms of CPU for a 25 s record: done at the hold, where a
         late setpoint does no harm."""
         dmap = self.files.dmap
         mp = self.mission.map
         if self.mission.return_leg.mode != "map":
-            return dmap, None, None
+            return dmap, None, None, None
         if mp.delay_compensation:
             if self.record_delay_s is None:  # no hold at B: taken now
                 self._take_record_delay()
             self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
             dmap = dmap.lag_compensated(self.record_delay_s)
         dmap.build_index()
-        smoothed, sigma = None, None
+        smoothed, sigma, lag_s = None, None, self.timing.leads.lookahead_s
         if mp.response_smoothing:
-            self._smoothing_lag_s = self.timing.leads.lookahead_s
-            sigma = response_smoothing_sigma_m(self.mission.return_leg.speed_m_s, self._smoothing_lag_s)
+            sigma = response_smoothing_sigma_m(self.mission.return_leg.speed_m_s, lag_s)
             if sigma > 0.0:
                 smoothed = dmap.smoothed_along_path(sigma)
                 smoothed.build_index()
-        return dmap, smoothed, sigma
+        return dmap, smoothed, sigma, lag_s
 
     def _take_record_delay(self) -> None:
         """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the

@@ -26,10 +26,7 @@ def check_in_flight(safety, pos_ned_m: Sequence[float], error_m: float, floor: b
     fence's floor out: a vehicle that took off from below it (its estimator's ground lies there)
     is held to the floor once it has climbed above it, and a landing goes down to that ground
     again, as ArduPilot's minimum-altitude fence is enabled and dropped."""
-    lo, hi = safety.geofence_min_ned_m, safety.geofence_max_ned_m
-    under_floor_only = (not floor and pos_ned_m[2] > hi[2]
-                        and all(lo[i] <= pos_ned_m[i] <= hi[i] for i in range(2)))
-    if not under_floor_only and not safety.inside(pos_ned_m):
+    if not safety.inside(pos_ned_m, floor):
         raise Abort(f"geofence breach at {[round(x, 3) for x in pos_ned_m]} "
                     f"(fence {list(safety.geofence_min_ned_m)} .. {list(safety.geofence_max_ned_m)})")
     if error_m > safety.max_tracking_error_m:

@@ -80,9 +80,9 @@ def check_fence_before_takeoff(r: "FlightRunner", pos_ned_m) -> None:
     sf = r.mission.safety
     lo, hi = sf.geofence_min_ned_m, sf.geofence_max_ned_m
     where = [round(float(x), 3) for x in pos_ned_m]
-    if not (all(lo[i] <= pos_ned_m[i] <= hi[i] for i in range(2)) and lo[2] <= pos_ned_m[2]):
+    if not sf.inside(pos_ned_m, floor=False):
         raise Abort(f"vehicle at {where} is outside the geofence {list(lo)} .. {list(hi)}", land=False)
-    if pos_ned_m[2] > hi[2]:
+    if not sf.inside(pos_ned_m):
         r.warnings.append(f"vehicle at {where} stands {pos_ned_m[2] - hi[2]:.2f} m below the geofence floor "
                           f"(down {hi[2]:g} m): its estimator puts the ground there; the floor holds once the "
                           f"vehicle has climbed above it, until the landing")
