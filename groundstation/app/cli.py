@@ -260,6 +260,7 @@ def _run_exit_code(exc: BaseException) -> int | None:
 
 def _fly(args: argparse.Namespace) -> int:
     from groundstation.app.flight import FlyOptions, fly
+    from groundstation.app import plot_workers
     from groundstation.app.preflight import NotReadyError
     from groundstation.link.connection import SigningKeyError, load_signing_key
 
@@ -309,7 +310,8 @@ def _fly(args: argparse.Namespace) -> int:
     options = FlyOptions(sitl=args.sitl, lockstep=args.lockstep, out_dir=args.out, overwrite=args.overwrite,
                          dashboard=not args.no_dashboard, sitl_world=args.world, sitl_seed=args.seed, signing_key_file=args.signing_key_file,
                          heartbeat_timeout_s=args.heartbeat_timeout, ready_timeout_s=args.ready_timeout,
-                         console=console, prior_map=prior_map, write_plots=not args.no_plots)
+                         console=console, prior_map=prior_map, write_plots=not args.no_plots,
+                         plot_workers=plot_workers.default_count())
     try:
         result = fly(mission, options)
     except NotReadyError as exc:

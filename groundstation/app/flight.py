@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from groundstation.app import preflight, rundir
+from groundstation.app import plot_workers, preflight, rundir
 from groundstation.app.exitcodes import EXIT_ABORTED, EXIT_OK
 from groundstation.app.mission import Mission
 from groundstation.app.runner import FlightRunner
@@ -60,6 +60,7 @@ class FlyOptions:
     quiet: bool = False  # no messages (the display still runs unless display is given)
     transport: Any = None  # an open connection.Transport to use instead of the URL (tests, embedding)
     prior_map: Any = None  # a DisturbanceMap of earlier trips (``--map``): merged with this trip's record (method.trips)
+    plot_workers: int = 0  # with write_plots: processes that import matplotlib while the vehicle flies (plot_workers)
 
 
 @dataclass(frozen=True)
@@ -182,6 +183,16 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     heartbeat in time), LinkError (the connection cannot be opened), SitlError (the SITL child
     failed); the last three with report.json written, saying why.
     """
+    workers = (plot_workers.PlotWorkers(options.plot_workers)
+               if options.write_plots and options.plot_workers > 0 else None)
+    try:
+        return _fly(mission, options, workers)
+    finally:
+        if workers is not None:
+            workers.close()
+
+
+def _fly(mission: Mission, options: FlyOptions, workers: plot_workers.PlotWorkers | None) -> FlightResult:
     from rich.console import Console
 
     console = options.console if options.console is not None else Console()
@@ -236,6 +247,8 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
         runner.warnings.extend(ready.warnings)  # the display shows each once
         display = _make_display(options, console)
         runner.display = display
+        if workers is not None:
+            _start_workers(workers, say)
         display.start()
         runner.run()
     except preflight.NotReadyError as exc:  # exit 3 at the command line; the run directory says why
@@ -265,9 +278,21 @@ def fly(mission: Mission, options: FlyOptions = FlyOptions()) -> FlightResult:
     _finish(connection, sitl)
     result = report(runner.aborted, runner.abort_reason)
     if options.write_plots and not runner.link_lost:
-        rundir.write_plots(run_dir, say)
+        rundir.write_plots(run_dir, say, workers)
     return FlightResult(run_dir, result, runner.aborted, runner.abort_reason, runner.times.vehicle_time_s,
                         runner.times.wall_time_s, runner.times.ticks)
+
+
+def _start_workers(workers: plot_workers.PlotWorkers, say) -> None:
+    """Start the plot workers as the flight starts: after the SITL's own start-up, which they
+    would slow (started with the command, their imports made the whole command 0.15 s slower
+    than started here; docs/benchmarks.md). One that cannot start leaves the plots to be drawn
+    inline."""
+    try:
+        workers.start()
+    except OSError as exc:
+        say(f"plot workers not started ({exc}); the plots are drawn after the landing")
+        workers.close()
 
 
 def failure_reason(exc: BaseException) -> str:

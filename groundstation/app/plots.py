@@ -390,13 +390,22 @@ def plot_map(dmap: MapData, path: Path) -> Path:
     return _save(fig, path)
 
 
-def write_plots(run_dir: str | os.PathLike, notes: list[str] | None = None) -> list[Path]:
-    """Draw ``plots/error.png``, ``plots/force.png`` and ``plots/topview.png`` of a run directory.
+FIGURES = ("error", "force", "topview")
+"""The figures of a run, each ``plots/<name>.png``."""
+
+
+def write_plots(run_dir: str | os.PathLike, notes: list[str] | None = None,
+                figures: tuple[str, ...] = FIGURES) -> list[Path]:
+    """Draw ``plots/error.png``, ``plots/force.png`` and ``plots/topview.png`` of a run directory
+    (those of ``figures``, in that order; ``plot_workers`` shares them out).
 
     Reads ``flight.csv`` (required; RunFileError if missing or corrupt) and ``map.npz`` (optional;
     RunFileError if present but corrupt). Returns the paths written; what was skipped is appended
     to ``notes`` (when given) as one line each.
     """
+    unknown = [f for f in figures if f not in FIGURES]
+    if unknown:
+        raise ValueError(f"write_plots: unknown figure {unknown[0]!r} (figures: {', '.join(FIGURES)})")
     run_dir = Path(run_dir)
     notes = notes if notes is not None else []
     if not run_dir.is_dir():
@@ -406,15 +415,14 @@ def write_plots(run_dir: str | os.PathLike, notes: list[str] | None = None) -> l
         notes.append(f"{run_dir / FLIGHT_FILE}: no rows yet, no plots drawn")
         return []
     map_path = run_dir / MAP_FILE
-    dmap = read_map(map_path) if map_path.exists() else None
+    dmap = read_map(map_path) if map_path.exists() and "topview" in figures else None
     out_dir = run_dir / PLOTS_DIR
     out_dir.mkdir(exist_ok=True)
     title = _run_title(run_dir)
-    return [
-        plot_error(table, out_dir / "error.png", title),
-        plot_force(table, out_dir / "force.png", notes, title),
-        plot_topview(table, dmap, out_dir / "topview.png", notes, title),
-    ]
+    draw = {"error": lambda: plot_error(table, out_dir / "error.png", title),
+            "force": lambda: plot_force(table, out_dir / "force.png", notes, title),
+            "topview": lambda: plot_topview(table, dmap, out_dir / "topview.png", notes, title)}
+    return [draw[name]() for name in FIGURES if name in figures]
 
 
 def _run_title(run_dir: Path) -> str:

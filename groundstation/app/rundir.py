@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from groundstation.app import mapfile, runlog
+from groundstation.app import mapfile, plot_workers, runlog
 from groundstation.app.atomic import write_json_atomic
 from groundstation.app.mission import Mission
 from groundstation.method.control import TICK_S
@@ -443,11 +443,19 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
     return report
 
 
-def write_plots(run_dir: Path, say) -> None:
-    """Draw plots/ after the flight's files are safe (what a figure cannot show is noted in it)."""
-    from groundstation.app import plots  # matplotlib: only when plots are drawn
-
+def write_plots(run_dir: Path, say, workers=None) -> None:
+    """Draw plots/ after the flight's files are safe (what a figure cannot show is noted in it):
+    by ``workers`` (a started ``plot_workers.PlotWorkers``) where given, inline where not or where
+    they fail."""
     try:
+        if workers is not None and workers.started:
+            try:
+                workers.draw(run_dir)
+                return
+            except plot_workers.PlotWorkerError as exc:
+                say(f"plot workers: {exc}; drawing here")
+        from groundstation.app import plots  # matplotlib: only when plots are drawn
+
         plots.write_plots(run_dir)
     except KeyboardInterrupt:
         say("plots skipped (interrupted); `gcs report RUN_DIR` draws them")

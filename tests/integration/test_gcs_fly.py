@@ -79,6 +79,7 @@ def test_jet_roundtrip_exits_0_and_writes_every_file(jet_map):
     for name in ("flight.csv", "map.npz", "telemetry.tlog", "report.json"):
         assert (out / name).stat().st_size > 0, name
     assert sorted(p.name for p in (out / "plots").glob("*.png")) == ["error.png", "force.png", "topview.png"]
+    assert "plot workers" not in proc.stdout and "plots not drawn" not in proc.stdout  # drawn by them, unremarked
     assert f"run directory: {out}" in proc.stdout
     r = report(out)
     assert r["aborted"] is False and r["mission"] == "jet_roundtrip" and r["return_mode"] == "map"
