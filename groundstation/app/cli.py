@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--overwrite", action="store_true", help="with --out: replace the run in DIR (its files are "
                                                               "removed first; anything else in DIR refuses)")
     fly.add_argument("--no-dashboard", action="store_true", help="plain progress lines instead of the live dashboard")
-    fly.add_argument("--no-plots", action="store_true", help="no plots/ (about 2 s of matplotlib after the landing); "
+    fly.add_argument("--no-plots", action="store_true", help="no plots/ (matplotlib in two more processes; 0.3-0.7 s after the landing); "
                                                              "`gcs report RUN_DIR` draws them later")
     fly.add_argument("--world", metavar="NAME|PATH", help="with --sitl: overrides the mission's sitl.world")
     fly.add_argument("--seed", type=int, metavar="N", help="with --sitl: overrides the mission's sitl.seed")
