@@ -13,7 +13,8 @@ The mission's ``sitl.firmware`` names the firmware; its build comes from the env
   gets the same HOME and sets ArduPilot's EKF origin there); FILES are the firmware's
   own SITL defaults ``copter.parm`` and ``copter-X.parm`` (its generic quad's gains, an X frame;
   from the source tree the build sits in) and windback's
-  ``groundstation/app/firmware/ardupilot_windback.parm``.
+  ``groundstation/app/firmware/ardupilot_windback.parm``, with ``--serial5=sim:vicon:``: its EKF3
+  fuses the SITL's simulated motion capture (``ARDUPILOT_MOCAP_SERIAL``).
 
 Both bind every interface: run them only inside a private network namespace (``unshare -n``),
 which is the caller's job. The ground station then connects to the firmware as to any PX4 or
@@ -51,6 +52,11 @@ positions from it and sets ArduPilot's EKF origin there (``sitl --origin-url``),
 local frame is the world's."""
 PACKAGE_FIRMWARE_DIR = Path(__file__).with_name("firmware")
 ARDUPILOT_PARAMS = PACKAGE_FIRMWARE_DIR / "ardupilot_windback.parm"
+ARDUPILOT_MOCAP_SERIAL = "--serial5=sim:vicon:"
+"""ArduPilot SITL's simulated motion capture on its SERIAL5: VISION_POSITION_ESTIMATE and
+VISION_SPEED_ESTIMATE of the simulated state at 50 Hz (``SIM_VICON_RATE``), which
+ardupilot_windback.parm makes EKF3's position, velocity and yaw source, as the paper's rig
+localised (and as PX4 fuses the physics' pose, px4_windback.params)."""
 PX4_PARAMS = PACKAGE_FIRMWARE_DIR / "px4_windback.params"
 
 
@@ -231,7 +237,7 @@ class FirmwareRig:
         work.mkdir()
         defaults = ",".join(str(p) for p in ardupilot_defaults(self.build))
         return [str(self.build), "--model", "JSON", "--speedup", "1", "--defaults", defaults, "-I0",
-                "--home", f"{ARDUPILOT_HOME},0"], env, work
+                "--home", f"{ARDUPILOT_HOME},0", ARDUPILOT_MOCAP_SERIAL], env, work
 
     def _spawn(self, cmd: list[str], log: Path, env=None, cwd=None) -> subprocess.Popen:
         fh = open(log, "wb")

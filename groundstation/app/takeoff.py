@@ -101,11 +101,11 @@ def tick_offboard(r: "FlightRunner", s: TickSample) -> None:
 
 ARM_RETRY_PERIOD_S = 1.0
 """Vehicle seconds between arming attempts while the vehicle says "not yet"."""
-ARM_RETRY_RESULTS = (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED)
-"""Refusals that mean "not ready yet" (PX4 refuses arming for a few seconds after its estimator
-has a position, until its health checks pass; an ArduPilot pre-arm check that still fails). The
-arming is tried again every ARM_RETRY_PERIOD_S until the ready timeout (``ready_timeout_s``)
-has passed since the first refusal, saying the vehicle's reason; other refusals end the flight."""
+# Refusals that mean "not ready yet" are the profile's ``arm_retry_results`` (PX4 refuses arming
+# for a few seconds after its estimator has a position, until its health checks pass; ArduPilot
+# refuses it for 10 s after its accelerometers first agree). The arming is tried again every
+# ARM_RETRY_PERIOD_S until the ready timeout (``ready_timeout_s``) has passed since the first
+# refusal, saying the vehicle's reason; other refusals end the flight.
 
 
 def tick_arm(r: "FlightRunner", s: TickSample) -> None:
@@ -123,7 +123,7 @@ def tick_arm(r: "FlightRunner", s: TickSample) -> None:
         waited_s = (s.time_ms - r.arm_first_refused_ms) / 1000.0
         last_text = r.telemetry.statustexts[-1][1] if r.telemetry.statustexts else None
         why = f"{result_name(result)}" + (f" ({last_text!r})" if last_text else "")
-        if result in ARM_RETRY_RESULTS and waited_s < r.ready_timeout_s:
+        if result in r.profile.arm_retry_results and waited_s < r.ready_timeout_s:
             if waited_s == 0.0:
                 r.say(f"arming refused: {why}; trying again every {ARM_RETRY_PERIOD_S:g} s for up to "
                       f"{r.ready_timeout_s:g} s")

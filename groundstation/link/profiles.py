@@ -94,6 +94,12 @@ class AutopilotProfile:
         (PX4 SIH: linear drag ``D = -SIH_KDV v`` in N/(m/s), ``SIH_MASS`` in kg): where the vehicle
         has them, their ratio is its true linear drag (1/s), used before ``rotor_drag_param``
         (the estimator's model of it).
+    arm_retry_results : arming refusals that mean "not ready yet": the arming is tried again
+        (app.takeoff.tick_arm) until the ready timeout. PX4 answers TEMPORARILY_REJECTED or
+        DENIED while its health checks settle; ArduPilot answers every failed arming check with
+        FAILED (GCS_MAVLINK::handle_command_component_arm_disarm), and some of them are only a
+        matter of time after boot (``AP_Arming::ins_accels_consistent`` wants the accelerometers
+        consistent for 10 s), so FAILED is one of its retries.
     spool_time_param : parameter holding the motors' spool-up time, s (ArduPilot
         ``MOT_SPOOL_TIME``, default 0.5 s): the first positive thrust after arming spools the motors
         up over this time before they follow the command. The take-off waits for both.
@@ -115,6 +121,7 @@ class AutopilotProfile:
     arming_delay_s: float = 0.0
     spool_time_param: str | None = None
     mode_names: tuple[tuple[int, str], ...] = field(default=(), repr=False)
+    arm_retry_results: tuple[int, ...] = (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED)
 
     def is_offboard(self, custom_mode: int) -> bool:
         return (custom_mode & self.custom_mode_mask) == self.offboard_custom_mode
@@ -169,6 +176,8 @@ ARDUPILOT = AutopilotProfile(
     arming_delay_s=2.0,  # ArduCopter/config.h ARMING_DELAY_SEC
     spool_time_param="MOT_SPOOL_TIME",
     mode_names=tuple(sorted(ARDUCOPTER_MODES.items())),
+    arm_retry_results=(mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED,
+                       mavlink2.MAV_RESULT_FAILED),
 )
 
 PROFILES: dict[str, AutopilotProfile] = {"px4": PX4, "ardupilot": ARDUPILOT}

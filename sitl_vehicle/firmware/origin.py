@@ -1,7 +1,8 @@
 """ArduPilot's local frame made the world's: its EKF origin set to the physics' home.
 
 ArduPilot's EKF3 takes its origin (the zero of LOCAL_POSITION_NED) from the first good GNSS fix,
-wherever the vehicle then stands. The physics spawns the vehicle below the mission's A, so
+wherever the vehicle then stands; fusing motion capture (external navigation) it has none at all
+until one is set. The physics spawns the vehicle below the mission's A, so
 ArduPilot's local frame would be the world's shifted by the spawn point, and a route given in
 the world's frame would fly past the flow it was drawn across (A at the origin, B a route's
 length away). PX4 has no such shift here: it fuses the motion-capture pose (external vision),
@@ -92,7 +93,8 @@ class OriginSetter:
             conn.close()
 
     def _set(self, conn) -> None:
-        """Until ArduPilot says its EKF uses GNSS (its origin is then fixed): ask for its origin
+        """Until ArduPilot says its EKF uses GNSS or external navigation (motion capture; its origin
+        is then fixed): ask for its origin
         every SEND_PERIOD_S, and set it to home whenever it has none. ArduPilot's EKF3 forgets an
         origin set before it has initialised (``NavEKF3::InitialiseFilter``), so one early set is
         not enough; once set, a second would be refused, so it is sent only while none is known."""
@@ -120,7 +122,7 @@ class OriginSetter:
                 answered = True
                 origin = origin_offset_m(h, msg.latitude * 1e-7, msg.longitude * 1e-7)
                 self.result = origin
-            elif "using GPS" in msg.text and origin is not None:
+            elif ("using GPS" in msg.text or "using external nav" in msg.text) and origin is not None:
                 self._report(origin)
                 return
 

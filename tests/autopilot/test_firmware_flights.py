@@ -30,7 +30,8 @@ from autopilot_sitl import test_the_ground_station_saw_the_disarm, test_the_setp
 pytestmark = pytest.mark.autopilot
 
 GCS_TIMEOUT_S = {"px4": 200.0, "ardupilot": 300.0}
-"""PX4: boot about 10 s, the flight about 57 s; ArduPilot: its EKF uses GNSS about 40 s after boot."""
+"""PX4: boot about 10 s, the flight about 57 s; ArduPilot: its EKF fuses the simulated Vicon within
+seconds of boot, and it arms once its accelerometers have agreed for 10 s."""
 MIN_OUTBOUND_TRUE_FORCE_N = 1.0
 """The jet's true force at the route crossing: about 1.8 N north on the Iris (docs/physics.md
 "Worlds for the firmware airframe": 1.15 m/s^2 x 1.535 kg); a truth link that delivered nothing

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.app.firmware_rig import (ARDUPILOT_HOME, ARDUPILOT_PARAMS, PX4_PARAMS, FirmwareConfig, FirmwareRig,
+from groundstation.app.firmware_rig import (ARDUPILOT_HOME, ARDUPILOT_MOCAP_SERIAL, ARDUPILOT_PARAMS, PX4_PARAMS, FirmwareConfig, FirmwareRig,
                                             ardupilot_defaults, firmware_build, read_param_file)
 from groundstation.app.mission import MissionError, load_mission, mission_from_dict
 from groundstation.app.sitl_process import SitlError
@@ -106,14 +106,23 @@ def test_ardupilot_takes_its_own_defaults_then_windbacks(tmp_path, monkeypatch):
         assert rig.firmware_cmd[:5] == [str(binary), "--model", "JSON", "--speedup", "1"]
         assert "-I0" in rig.firmware_cmd and str(ARDUPILOT_PARAMS) in rig.firmware_cmd[6]
         # the same home for both: the physics sets ArduPilot's EKF origin there (its frame is the world's)
-        assert rig.firmware_cmd[-2:] == ["--home", f"{ARDUPILOT_HOME},0"]
+        i = rig.firmware_cmd.index("--home")
+        assert rig.firmware_cmd[i + 1] == f"{ARDUPILOT_HOME},0"
         assert f"--home={ARDUPILOT_HOME}" in rig.physics_cmd
+        # localised by ArduPilot's simulated motion capture, as the paper's rig
+        assert ARDUPILOT_MOCAP_SERIAL in rig.firmware_cmd
+        parm = ARDUPILOT_PARAMS.read_text()
+        for line in ("VISO_TYPE 2", "SERIAL5_PROTOCOL 2", "EK3_SRC1_POSXY 6", "EK3_SRC1_VELXY 6",
+                     "EK3_SRC1_POSZ 6", "EK3_SRC1_YAW 6"):
+            assert line in parm.splitlines(), line
     finally:
         rig.cleanup_log()
 
 
 def test_parameter_files_parse_and_bad_lines_are_named(tmp_path):
-    assert read_param_file(ARDUPILOT_PARAMS) == [("MOT_BAT_VOLT_MAX", "0")]
+    assert read_param_file(ARDUPILOT_PARAMS) == [
+        ("MOT_BAT_VOLT_MAX", "0"), ("VISO_TYPE", "2"), ("SERIAL5_PROTOCOL", "2"), ("EK3_SRC1_POSXY", "6"),
+        ("EK3_SRC1_VELXY", "6"), ("EK3_SRC1_POSZ", "6"), ("EK3_SRC1_VELZ", "6"), ("EK3_SRC1_YAW", "6")]
     bad = tmp_path / "bad.params"
     bad.write_text("# comment\nEKF2_EV_CTRL 11\nBROKEN\n")
     with pytest.raises(SitlError, match=r"bad.params:3: expected NAME VALUE"):

@@ -245,6 +245,23 @@ def test_arming_refused_for_good_aborts(tmp_path):
     assert result.aborted and "MAV_RESULT_FAILED" in result.abort_reason and vehicle.arm_attempts == 1
 
 
+def test_ardupilot_arming_failed_is_tried_again_until_the_ready_timeout(tmp_path):
+    """ArduPilot answers every failed arming check with FAILED, and some pass only with time
+    after boot ("Arm: Accels inconsistent" for 10 s): its profile retries FAILED, and gives up with
+    the vehicle's reason after the ready timeout."""
+    from groundstation.app.takeoff import ARM_RETRY_PERIOD_S
+    slow = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), autopilot="ardupilot", refuse_arm_until_ms=3500,
+                       arm_refusal=mavlink2.MAV_RESULT_FAILED)
+    result, vehicle = run(tmp_path, mission(autopilot="ardupilot"), slow)
+    assert not result.aborted, result.abort_reason
+    assert vehicle.arm_attempts == pytest.approx(1 + 3.5 / ARM_RETRY_PERIOD_S, abs=1)
+    never = FakeVehicle(spawn_ned_m=(0.0, -0.5, 0.0), autopilot="ardupilot", refuse_arm_until_ms=10 ** 9,
+                        arm_refusal=mavlink2.MAV_RESULT_FAILED)
+    result, vehicle = run(tmp_path, mission(autopilot="ardupilot"), never, ready_timeout_s=3.0, name="never")
+    assert result.aborted and "MAV_RESULT_FAILED" in result.abort_reason and " for 3 s" in result.abort_reason
+    assert vehicle.arm_attempts == pytest.approx(4, abs=1)
+
+
 def test_a_local_frame_that_is_not_the_worlds_is_reported(tmp_path):
     """Where the simulator sends TRUE_POS (a firmware's physics), the autopilot's local position
     at take-off is compared with it: report.json holds the offset, and one beyond

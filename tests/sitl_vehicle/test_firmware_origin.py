@@ -28,7 +28,7 @@ class FakeArduPilotPort:
     ``using_gps_s``."""
 
     def __init__(self, origin=None, forget_after_sets=None, gps_origin=None, gps_after_s=0.6,
-                 using_gps_s=1.5):
+                 using_gps_s=1.5, aiding_text=b"EKF3 IMU0 is using GPS"):
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.bind(("127.0.0.1", 0))
         self.server.listen(1)
@@ -38,6 +38,7 @@ class FakeArduPilotPort:
         self.gps_origin = gps_origin
         self.gps_after_s = gps_after_s
         self.using_gps_s = using_gps_s
+        self.aiding_text = aiding_text
         self.sets: list[tuple[int, int, int]] = []
         self.refused = 0
         self.stop = threading.Event()
@@ -57,7 +58,7 @@ class FakeArduPilotPort:
                 self.origin = self.gps_origin
             out = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(mav)
             if now >= self.using_gps_s and not said_gps:
-                out += mav.statustext_encode(6, b"EKF3 IMU0 is using GPS").pack(mav)
+                out += mav.statustext_encode(6, self.aiding_text).pack(mav)
                 said_gps = True
             try:
                 conn.sendall(out)
@@ -112,6 +113,18 @@ def test_origin_is_set_again_when_the_ekf_forgets_it_and_reported_at_home():
     assert fake.refused == 0, "never sent while an origin was known"
     assert len(lines) == 1 and "EKF origin at home" in lines[0]
     assert setter.result == pytest.approx((0.0, 0.0), abs=0.02)
+
+
+def test_an_ekf_on_motion_capture_gets_the_origin_and_it_is_reported():
+    # EKF3 fusing the simulated Vicon (ExternalNav) has no GNSS origin: ours is the one it keeps,
+    # and it says "is using external nav data" where a GNSS EKF says "is using GPS"
+    fake = FakeArduPilotPort(gps_origin=None, aiding_text=b"EKF3 IMU0 is using external nav data")
+    try:
+        setter, lines = _run_setter(fake)
+    finally:
+        fake.close()
+    assert fake.sets == [_home_e7()] and fake.refused == 0
+    assert len(lines) == 1 and "EKF origin at home" in lines[0]
 
 
 def test_an_origin_taken_from_the_spawn_point_is_reported_with_its_offset():
