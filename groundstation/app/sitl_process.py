@@ -52,8 +52,8 @@ def sitl_command() -> list[str]:
 
 def reserve_udp_port(host: str = "127.0.0.1") -> socket.socket:
     """A UDP socket bound to a free port on ``host`` and kept open, so the port stays taken. A
-    port only looked up and released (:func:`free_udp_port`) can be handed by the kernel to the
-    next ``bind(0)`` of another process. Seen in a test run of ``gcs experiment --jobs 2``: one
+    port only looked up and released (bound, closed, its number passed on) can be handed by the
+    kernel to the next ``bind(0)`` of another process. Seen in a test run of ``gcs experiment --jobs 2``: one
     flight's ground station bound the port another flight's SITL sent its GCS link to, received
     that vehicle's LOCAL_POSITION_NED beside its own (time going backwards 128 times in its
     telemetry.tlog) and answered it, and both flights aborted. Nothing reads the reserved
@@ -65,13 +65,6 @@ def reserve_udp_port(host: str = "127.0.0.1") -> socket.socket:
         s.close()
         raise
     return s
-
-
-def free_udp_port(host: str = "127.0.0.1") -> int:
-    """A UDP port free on ``host`` right now (bound and released; the caller binds it next)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass(frozen=True)

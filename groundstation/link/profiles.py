@@ -72,6 +72,10 @@ class ParamRequirement:
     why: str
 
 
+NOT_YET_RESULTS = (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED)
+"""Command results that say "not ready yet" (a profile's default ``arm_retry_results``)."""
+
+
 @dataclass(frozen=True)
 class AutopilotProfile:
     """What one autopilot needs: mode numbers, how offboard is entered, setpoint encoding.
@@ -121,7 +125,7 @@ class AutopilotProfile:
     arming_delay_s: float = 0.0
     spool_time_param: str | None = None
     mode_names: tuple[tuple[int, str], ...] = field(default=(), repr=False)
-    arm_retry_results: tuple[int, ...] = (mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED)
+    arm_retry_results: tuple[int, ...] = NOT_YET_RESULTS
 
     def is_offboard(self, custom_mode: int) -> bool:
         return (custom_mode & self.custom_mode_mask) == self.offboard_custom_mode
@@ -176,8 +180,7 @@ ARDUPILOT = AutopilotProfile(
     arming_delay_s=2.0,  # ArduCopter/config.h ARMING_DELAY_SEC
     spool_time_param="MOT_SPOOL_TIME",
     mode_names=tuple(sorted(ARDUCOPTER_MODES.items())),
-    arm_retry_results=(mavlink2.MAV_RESULT_TEMPORARILY_REJECTED, mavlink2.MAV_RESULT_DENIED,
-                       mavlink2.MAV_RESULT_FAILED),
+    arm_retry_results=NOT_YET_RESULTS + (mavlink2.MAV_RESULT_FAILED,),
 )
 
 PROFILES: dict[str, AutopilotProfile] = {"px4": PX4, "ardupilot": ARDUPILOT}

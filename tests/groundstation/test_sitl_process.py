@@ -15,7 +15,7 @@ import time
 import pytest
 
 from groundstation.app import sitl_process
-from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, free_udp_port, sitl_command
+from groundstation.app.sitl_process import SitlConfig, SitlError, SitlProcess, reserve_udp_port, sitl_command
 
 WAIT_S = 10.0
 """Longest a test waits for the stand-in child to get somewhere (it takes milliseconds)."""
@@ -76,8 +76,6 @@ def test_sitl_is_found_beside_python_then_on_path_then_run_as_a_module(tmp_path,
 def test_a_reserved_port_stays_taken_until_the_child_is_stopped():
     """The SITL's GCS link goes to a port the flight holds: a looked-up port, released, can be
     handed to another flight's bind(0) and so receive this vehicle's stream."""
-    import socket
-    from groundstation.app.sitl_process import reserve_udp_port
     held = reserve_udp_port()
     port = held.getsockname()[1]
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -92,13 +90,6 @@ def test_a_reserved_port_stays_taken_until_the_child_is_stopped():
     assert held.fileno() == -1 and sitl.reserved == []      # released with the child
     other.bind(("127.0.0.1", port))
     other.close()
-
-
-def test_free_udp_port_can_be_bound_at_once():
-    port = free_udp_port()
-    assert 1 <= port <= 65535
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", port))
 
 
 # -- running and stopping -----------------------------------------------------------------------
