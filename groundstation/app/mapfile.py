@@ -59,6 +59,12 @@ def save_map(path: str | os.PathLike, dmap: DisturbanceMap, meta: dict | None = 
         raise MapFileError(path, exc.problem) from exc
 
 
+ZIP_MAGIC = b"PK\x03\x04"
+"""The first bytes of a zip archive's local file header, which every npz starts with."""
+NPY_MAGIC = b"\x93NUM"
+"""The first bytes of a single-array .npy file."""
+
+
 def load_map(path: str | os.PathLike) -> DisturbanceMap:
     """Read a map file written by :func:`save_map` (or any npz with the same arrays).
 
@@ -72,11 +78,19 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
     if not os.path.isfile(path):
         raise MapFileError(path, "no such file")
     try:
-        npz = np.load(path, allow_pickle=False)
-    except Exception as exc:  # numpy raises ValueError, OSError, UnpicklingError, ...
-        raise MapFileError(path, f"not an npz archive: {exc}") from exc
-    if not isinstance(npz, np.lib.npyio.NpzFile):
+        with open(path, "rb") as f:
+            head = f.read(len(ZIP_MAGIC))
+    except OSError as exc:
+        raise MapFileError(path, f"cannot read: {exc.strerror or exc}") from exc
+    if head == NPY_MAGIC:
         raise MapFileError(path, "not an npz archive (a single .npy array)")
+    if head != ZIP_MAGIC:
+        # numpy would try the bytes as a pickle and say so, which misleads about a YAML or a log
+        raise MapFileError(path, "not an npz archive (no zip header: a map is a run's map.npz)")
+    try:
+        npz = np.load(path, allow_pickle=False)
+    except Exception as exc:  # numpy raises ValueError, OSError, BadZipFile, ...
+        raise MapFileError(path, f"not an npz archive: {exc}") from exc
     try:
         with npz:
             names = set(npz.files)

@@ -70,6 +70,16 @@ def test_load_errors_name_the_file_and_the_problem(tmp_path):
     with pytest.raises(MapFileError, match="not an npz") as e:
         load_map(junk)
     assert e.value.path == str(junk)
+    mission = tmp_path / "mission.yaml"        # a mission passed where the map goes
+    mission.write_text("name: x\n")
+    with pytest.raises(MapFileError, match="no zip header") as e:
+        load_map(mission)
+    assert "pickle" not in str(e.value)
+    single = tmp_path / "single.npz"           # one .npy array under an npz name
+    np.save(single.with_suffix(".npy"), np.zeros(3))
+    single.with_suffix(".npy").rename(single)
+    with pytest.raises(MapFileError, match=r"not an npz archive \(a single \.npy array\)"):
+        load_map(single)
     a = line_map(5).arrays()
     bad = tmp_path / "missing.npz"
     np.savez(bad, **{k: v for k, v in a.items() if k != "force_ned_n"})
