@@ -127,9 +127,11 @@ class BlockingFly(FakeFly):
         key = (mission.sitl.world, mission.return_leg.mode, mission.sitl.seed)
         if key not in self.block:
             return super().__call__(mission, options)
-        (self.marker_dir / "-".join(map(str, key))).write_text("in the air")
         reason = "never interrupted"
         try:
+            # the marker inside the try: the test signals as soon as the file exists, and a
+            # signal that lands while it is still being written must land the flight too
+            (self.marker_dir / "-".join(map(str, key))).write_text("in the air")
             deadline = time.monotonic() + self.BLOCK_LIMIT_S
             while time.monotonic() < deadline:
                 time.sleep(0.01)
