@@ -122,6 +122,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "first; a DIR without experiment.json refuses)")
     exp.add_argument("--no-slow-comparison", action="store_true",
                      help="skip the paper's first comparison (pd vs baseline with the return at the outbound's speed)")
+    exp.add_argument("--twins-floor", action="store_true",
+                     help="fly every still-air twin twice: experiment.json's twins_floor gives what two still-air "
+                          "flights differ by (a firmware does not repeat itself) and the wind-induced figures "
+                          "with it taken out")
     exp.add_argument("--jobs", type=_positive_int, default=None, metavar="N",
                      help="flights in the air at once, each in its own process with its own SITL (default: the "
                           f"number of cores, {default_jobs()} here; with --ray the cluster's CPUs); the figures "
@@ -356,6 +360,7 @@ def _experiment(args: argparse.Namespace) -> int:
     options = experiment.ExperimentOptions(
         sitl=True, lockstep=args.lockstep, variants=tuple(args.variants), repeats=args.repeats,
         first_seed=args.first_seed, out_dir=args.out, overwrite=args.overwrite, world=args.world, slow_comparison=not args.no_slow_comparison,
+        twins_floor=args.twins_floor,
         flight_plots=args.flight_plots, draw_plots=None if args.no_plots else experiment_plots.write_plots,
         console=console, jobs=pool.jobs, pool=pool)
     try:

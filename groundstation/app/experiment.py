@@ -261,7 +261,8 @@ def _fly_all(plans: Sequence[FlightPlan], options: ExperimentOptions, pool, flow
                 ret = outcome.legs_rmse_m.get("return")
                 status = f"ABORTED: {outcome.abort_reason}" if outcome.aborted else (
                     f"return {ret * 1000:.1f} mm" if ret is not None else "no return leg")
-                say(f"[{len(flown)}/{len(plans)}] {plan.group:4s} {plan.world:8s} {plan.variant:8s} seed {plan.seed}: "
+                say(f"[{len(flown)}/{len(plans)}] {plan.group:4s} {plan.world + (' again' if plan.floor else ''):8s} "
+                    f"{plan.variant:8s} seed {plan.seed}: "
                     f"{status} ({time.monotonic() - t0:.1f} s)")
                 if options.on_flight is not None:
                     options.on_flight(len(flown), len(plans), outcome)

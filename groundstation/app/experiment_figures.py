@@ -101,7 +101,8 @@ def wind_rmse_m(wind: runlog.FlightTable, still: runlog.FlightTable, leg: str,
 def _pair_figures(outcomes: Sequence[FlightOutcome], group: str, variants: Sequence[str],
                   seeds: Sequence[int], align: str = ALIGN_TICKS) -> tuple[dict, list[dict]]:
     """Per variant: the four figures over the seeds whose flight and twin both completed."""
-    by_key = {(o.plan.variant, o.plan.seed, o.plan.twin): o for o in outcomes if o.plan.group == group}
+    by_key = {(o.plan.variant, o.plan.seed, o.plan.twin): o for o in outcomes
+              if o.plan.group == group and not o.plan.floor}
     variants_out: dict = {}
     per_flight: list[dict] = []
     for variant in variants:
@@ -126,6 +127,50 @@ def _pair_figures(outcomes: Sequence[FlightOutcome], group: str, variants: Seque
         variants_out[variant] = {k: summary_stats(v) for k, v in figs.items()}
         variants_out[variant]["seeds"] = used_seeds
     return variants_out, per_flight
+
+
+def _floor_figures(outcomes: Sequence[FlightOutcome], variants: Sequence[str], seeds: Sequence[int],
+                   per_seed: Sequence[dict], align: str) -> dict:
+    """experiment.json ``twins_floor``: per variant, the wind-induced figure between a still-air
+    twin and its second flight (what the vehicle's own non-repeatability adds to every
+    wind-induced figure), and the wind-induced return figure with it taken out.
+
+    If a flight's error is the wind's effect plus the vehicle's non-repeating part, and two
+    flights' non-repeating parts are independent draws of one process, the expected square of
+    the wind-induced figure is the wind's effect squared plus the floor squared; so per seed
+    ``sqrt(max(w^2 - f^2, 0))`` estimates the wind's effect alone (noisy per seed: one draw of
+    each). Seeds whose three flights all completed."""
+    by_key = {(o.plan.variant, o.plan.seed, o.plan.floor): o for o in outcomes
+              if o.plan.group == "main" and o.plan.twin}
+    wind = {(r["variant"], r["seed"]): r["return_wind_rmse_m"] for r in per_seed}
+    out: dict = {}
+    corrected_all: dict = {}
+    for variant in variants:
+        figs: dict[str, list[float]] = {"return_rmse_m": [], "outbound_rmse_m": []}
+        corrected, used = [], []
+        for seed in seeds:
+            tw, fl = by_key.get((variant, seed, False)), by_key.get((variant, seed, True))
+            if (tw is None or fl is None or tw.aborted or fl.aborted or tw.table is None or fl.table is None
+                    or (variant, seed) not in wind):
+                continue
+            names = (str(fl.plan.run_dir), str(tw.plan.run_dir))
+            for leg in ("return", "outbound"):
+                figs[f"{leg}_rmse_m"].append(wind_rmse_m(fl.table, tw.table, leg, names, align))
+            w, f = wind[(variant, seed)], figs["return_rmse_m"][-1]
+            corrected.append(float(np.sqrt(max(w * w - f * f, 0.0))))
+            used.append(seed)
+        out[variant] = dict({k: summary_stats(v) for k, v in figs.items()}, seeds=used)
+        corrected_all[variant] = summary_stats(corrected)
+
+    def red(variant: str) -> float | None:
+        a, b = corrected_all.get(variant), corrected_all.get("baseline")
+        return reduction_pct(a["mean"] if a else None, b["mean"] if b else None)
+
+    return {"what": "each still-air twin flown twice: the wind-induced figure between the two flights of one "
+                    "seed is the floor the vehicle's own non-repeatability puts under every wind-induced figure "
+                    "(0 in lockstep); return_wind_rmse_floor_corrected_m = sqrt(max(w^2 - f^2, 0)) per seed",
+            "variants": out, "return_wind_rmse_floor_corrected_m": corrected_all,
+            "reduction_pct": {"wind_map_vs_baseline": red("map")}}
 
 
 def _mean(variants: dict, variant: str, figure: str) -> float | None:
@@ -181,6 +226,8 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
                               "wind_baseline_vs_pd": reduction_pct(bl_wind, pd_wind)},
             "flights": sflights,
         }
+    if options.twins_floor:
+        data["twins_floor"] = _floor_figures(outcomes, options.variants, seeds, per_flight, align)
     data["seeds"] = seeds
     data["speeds_m_s"] = {"outbound": mission.outbound.speed_m_s, "return": mission.return_leg.speed_m_s}
     data["lookahead_s"] = mission.map.lookahead_s
@@ -203,7 +250,7 @@ def build_experiment_json(mission: Mission, options: ExperimentOptions, outcomes
     data["command"] = " ".join(shlex.quote(a) for a in (argv if argv is not None else _default_argv(mission, options)))
     data["flights"] = [
         {"group": o.plan.group, "variant": o.plan.variant, "seed": o.plan.seed, "world": o.plan.world,
-         "twin": o.plan.twin,
+         "twin": o.plan.twin, "floor": o.plan.floor,
          "run_dir": os.path.relpath(o.plan.run_dir, out_dir), "command": o.plan.command(options.lockstep),
          "aborted": o.aborted, "abort_reason": o.abort_reason,
          "return_rmse_m": o.legs_rmse_m.get("return"), "outbound_rmse_m": o.legs_rmse_m.get("outbound"),
@@ -302,6 +349,16 @@ def print_summary(data: Mapping, console) -> None:
         say(f"map's wind-induced return error {chk['map_return_wind_rmse_m'] * 1000:.1f} mm at "
             f"{data['speeds_m_s']['return']:g} m/s, the outbound's {chk['outbound_wind_rmse_m'] * 1000:.1f} mm at "
             f"{data['speeds_m_s']['outbound']:g} m/s")
+    floor = data.get("twins_floor")
+    if floor:
+        parts = [f"{v} return {_mm(f['return_rmse_m'])}, outbound {_mm(f['outbound_rmse_m'])}"
+                 for v, f in floor["variants"].items()]
+        corrected = floor["return_wind_rmse_floor_corrected_m"]
+        say("twins' floor (two still-air flights of one seed), mm: " + "; ".join(parts))
+        say("return wind-induced with the floor taken out, mm: "
+            + ", ".join(f"{v} {_mm(c)}" for v, c in corrected.items())
+            + (f"; map against baseline: {reduction_words(floor['reduction_pct']['wind_map_vs_baseline'])}"
+               if "map" in corrected and "baseline" in corrected else ""))
     slow = data.get("slow_comparison")
     if slow:
         st = Table(title=f"the paper's first comparison: return at {slow['speed_m_s']:g} m/s, mm, mean±std",

@@ -17,6 +17,8 @@ from groundstation.app.mission import RETURN_MODES, Mission
 
 STILL_WORLD = "still"
 """The world of the still-air twins."""
+TWINS_FLOOR_DIR = "still_again"
+"""Where ``--twins-floor`` puts each still-air twin's second flight, beside the twins' tree."""
 DEFAULT_VARIANTS = RETURN_MODES
 """Return modes flown by default, in this order (DESIGN's table)."""
 DEFAULT_REPEATS = 5
@@ -51,6 +53,7 @@ class FlightPlan:
     run_dir: Path
     mission: Mission
     mission_file: str  # the file the flight's command names
+    floor: bool = False  # the twin flown again (--twins-floor): what two still-air flights differ by
 
     def command(self, lockstep: bool) -> str:
         """The ``gcs fly`` command that flies this flight alone."""
@@ -92,6 +95,10 @@ class ExperimentOptions:
     """Written into experiment.json as they are (a sweep records its point under ``sweep``)."""
     on_flight: Callable[[int, int, "FlightOutcome"], None] | None = None
     """Called after each flight as ``on_flight(done, total, outcome)`` (a sweep's progress)."""
+    twins_floor: bool = False
+    """Fly every still-air twin of the comparison a second time (``gcs experiment --twins-floor``):
+    the wind-induced figure between the two is the floor that the vehicle's own non-repeatability
+    puts under every wind-induced figure (0 in lockstep; experiment.json ``twins_floor``)."""
 
 
 def slow_mission(mission: Mission) -> Mission:
@@ -125,14 +132,16 @@ def write_slow_mission_file(mission: Mission, path: Path) -> str:
 
 def world_dir_name(world: str) -> str:
     """The run-directory name of a world: its name, or a world file's stem (``my/gusts.yaml`` ->
-    ``gusts``), never a path; ``slow`` is reserved for the slow comparison's tree."""
+    ``gusts``), never a path; ``slow`` (the slow comparison's tree) and :data:`TWINS_FLOOR_DIR`
+    are reserved."""
     name = Path(world).stem if ("/" in world or "\\" in world or world.endswith((".yaml", ".yml"))) else world
-    return f"world_{name}" if name == "slow" else name
+    return f"world_{name}" if name in ("slow", TWINS_FLOOR_DIR) else name
 
 
 def plan_flights(mission: Mission, options: ExperimentOptions, out_dir: Path) -> list[FlightPlan]:
     """Every flight of the experiment, in flying order: per seed, per variant, the flight and
-    then its twin (so an interrupted experiment leaves complete pairs), then the slow set."""
+    then its twin (so an interrupted experiment leaves complete pairs), with ``twins_floor`` the
+    twin once more, then the slow set."""
     world = options.world or mission.sitl.world
     seeds = [options.first_seed + i for i in range(options.repeats)]
     plans: list[FlightPlan] = []
@@ -140,20 +149,24 @@ def plan_flights(mission: Mission, options: ExperimentOptions, out_dir: Path) ->
     world_dir = world_dir_name(world)
     twin_dir = STILL_WORLD if world_dir != STILL_WORLD else f"{STILL_WORLD}_twin"
 
-    def add(group: str, m: Mission, mission_file: str, base: Path, variants: Sequence[str]) -> None:
+    def add(group: str, m: Mission, mission_file: str, base: Path, variants: Sequence[str], floor: bool) -> None:
         for seed in seeds:
             for variant in variants:
                 mv = m.with_return_mode(variant).with_sitl(world, seed)
                 plans.append(FlightPlan(group, variant, seed, world, False, base / world_dir / variant / f"seed{seed}",
                                         mv, mission_file))
+                still = mv.with_sitl(STILL_WORLD, seed)
                 plans.append(FlightPlan(group, variant, seed, STILL_WORLD, True,
-                                        base / twin_dir / variant / f"seed{seed}", mv.with_sitl(STILL_WORLD, seed),
-                                        mission_file))
+                                        base / twin_dir / variant / f"seed{seed}", still, mission_file))
+                if floor:
+                    plans.append(FlightPlan(group, variant, seed, STILL_WORLD, True,
+                                            base / TWINS_FLOOR_DIR / variant / f"seed{seed}", still, mission_file,
+                                            floor=True))
 
-    add("main", mission, mission.path, out_dir, options.variants)
+    add("main", mission, mission.path, out_dir, options.variants, options.twins_floor)
     if options.slow_comparison:
         slow = slow_mission(mission)
-        add("slow", slow, str(out_dir / "slow" / f"{slow.name}.yaml"), out_dir / "slow", SLOW_VARIANTS)
+        add("slow", slow, str(out_dir / "slow" / f"{slow.name}.yaml"), out_dir / "slow", SLOW_VARIANTS, False)
     return plans
 
 

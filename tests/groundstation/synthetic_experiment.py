@@ -83,6 +83,27 @@ class FakeFly:
         return _FakeResult(run_dir, {}, aborted, self.abort_reason if aborted else None, 1.0, 0.1, 31)
 
 
+class NonRepeatingFly(FakeFly):
+    """FakeFly for a vehicle that does not repeat itself: a still-air twin's second flight
+    (``--twins-floor``, under ``still_again/``) has ``FLOOR_RETURN_D_M`` more error down on the
+    return and ``FLOOR_OUTBOUND_D_M`` on the outbound, so the twins' floor is those exactly."""
+
+    FLOOR_RETURN_D_M = 0.003
+    FLOOR_OUTBOUND_D_M = 0.001
+
+    def __call__(self, mission, options):
+        result = super().__call__(mission, options)
+        run_dir = Path(options.out_dir)
+        if "still_again" in run_dir.parts:
+            mode = mission.return_leg.mode
+            write_log(run_dir / "flight.csv", [
+                ("takeoff", [(0, 0, 0.2)] * 5),
+                ("outbound", [(0, OUTBOUND_E_M, self.FLOOR_OUTBOUND_D_M)] * OUT_TICKS),
+                ("hold", [(0, 0, 0)] * 3), ("return", [(STILL_X_M[mode], 0, self.FLOOR_RETURN_D_M)] * RET_TICKS),
+                ("land", [(0, 0, 0)] * 4)])
+        return result
+
+
 def expected_return_rmse(mode: str, seed: int, slow: bool = False) -> float:
     w = WIND_E_M[mode] * (1 + seed / 10) * (0.5 if slow else 1.0)
     return math.hypot(STILL_X_M[mode], w)

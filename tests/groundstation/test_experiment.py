@@ -16,7 +16,7 @@ from groundstation.app.experiment import (ExperimentError, ExperimentOptions, Ti
                                           run_experiment, summary_stats, wind_rmse_m)
 from groundstation.app.mission import load_mission
 
-from synthetic_experiment import OUTBOUND_E_M, WIND_E_M, FakeFly, expected_return_rmse, table
+from synthetic_experiment import OUTBOUND_E_M, WIND_E_M, FakeFly, NonRepeatingFly, expected_return_rmse, table
 
 REPO = Path(__file__).resolve().parents[2]
 JET_MISSION = REPO / "missions" / "jet_roundtrip.yaml"
@@ -296,6 +296,7 @@ def test_experiment_without_sitl_is_refused():
     ("worlds/gusty_hall.yaml", "gusty_hall"),
     ("/abs/path/to/jet2.yml", "jet2"),
     ("slow", "world_slow"),  # the slow comparison owns DIR/slow/
+    ("still_again", "world_still_again"),  # --twins-floor owns DIR/still_again/
 ])
 def test_world_directory_is_a_name_never_a_path(world, expected):
     assert experiment.world_dir_name(world) == expected
@@ -346,3 +347,72 @@ def test_with_fewer_variants_the_summary_says_only_what_was_compared(tmp_path, v
     assert says in text and never not in text and " -," not in text
     n = len(variants)
     assert f"({n} variant{'s' if n > 1 else ''} x 1 repeat," in text
+
+
+# -- the twins' floor (--twins-floor) -----------------------------------------------------------
+def test_twins_floor_flies_each_twin_again_right_after_it_and_not_in_the_slow_set(tmp_path):
+    mission = load_mission(JET_MISSION)
+    plans = experiment.plan_flights(mission, ExperimentOptions(repeats=2, variants=("baseline", "map"),
+                                                               twins_floor=True), tmp_path)
+    main = [p for p in plans if p.group == "main"]
+    assert len(main) == 2 * 2 * 3
+    for flight, twin, again in zip(main[::3], main[1::3], main[2::3]):
+        assert (flight.world, twin.world, again.world) == ("jet", "still", "still")
+        assert (flight.variant, flight.seed) == (twin.variant, twin.seed) == (again.variant, again.seed)
+        assert (twin.floor, again.floor) == (False, True) and again.twin
+        assert again.run_dir == tmp_path / "still_again" / again.variant / f"seed{again.seed}"
+        assert again.mission == twin.mission
+    assert not any(p.floor for p in plans if p.group == "slow")
+    assert not any(p.floor for p in experiment.plan_flights(mission, ExperimentOptions(repeats=2), tmp_path))
+
+
+def test_twins_floor_figures_in_closed_form(tmp_path):
+    fake = NonRepeatingFly()
+    data = run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+        repeats=2, variants=("baseline", "map"), out_dir=tmp_path, fly=fake, quiet=True,
+        slow_comparison=False, twins_floor=True)).data
+    assert len(fake.calls) == 2 * 2 * 3
+    floor = data["twins_floor"]
+    f_ret, f_out = NonRepeatingFly.FLOOR_RETURN_D_M, NonRepeatingFly.FLOOR_OUTBOUND_D_M
+    corrected = {}
+    for mode in ("baseline", "map"):
+        v = floor["variants"][mode]
+        assert v["return_rmse_m"]["values"] == pytest.approx([f_ret, f_ret], rel=1e-9)
+        assert v["outbound_rmse_m"]["values"] == pytest.approx([f_out, f_out], rel=1e-9)
+        assert v["seeds"] == [1, 2]
+        # the wind-induced figure is the first twin's, as without the floor: the second is left out
+        wind = [WIND_E_M[mode] * 1.1, WIND_E_M[mode] * 1.2]
+        assert data["variants"][mode]["return_wind_rmse_m"]["values"] == pytest.approx(wind, rel=1e-12)
+        want = [math.sqrt(max(w * w - f_ret * f_ret, 0.0)) for w in wind]
+        assert floor["return_wind_rmse_floor_corrected_m"][mode]["values"] == pytest.approx(want, rel=1e-9)
+        corrected[mode] = sum(want) / 2
+    assert floor["reduction_pct"]["wind_map_vs_baseline"] == pytest.approx(
+        100 * (1 - corrected["map"] / corrected["baseline"]), rel=1e-9)
+    again = [f for f in data["flights"] if f["floor"]]
+    assert sorted(f["run_dir"] for f in again) == sorted(
+        f"still_again/{m}/seed{s}" for m in ("baseline", "map") for s in (1, 2))
+
+
+def test_no_twins_floor_unless_asked(fake_run):
+    assert "twins_floor" not in fake_run[0].data
+    assert not any(f["floor"] for f in fake_run[0].data["flights"])
+
+
+def test_twins_floor_option_and_summary(tmp_path):
+    from groundstation.app import cli
+
+    args = cli.build_parser().parse_args(["experiment", str(JET_MISSION), "--sitl", "--twins-floor"])
+    assert args.twins_floor is True
+    assert cli.build_parser().parse_args(["experiment", str(JET_MISSION), "--sitl"]).twins_floor is False
+    from io import StringIO
+
+    from rich.console import Console
+
+    data = run_experiment(load_mission(JET_MISSION), ExperimentOptions(
+        repeats=1, variants=("baseline", "map"), out_dir=tmp_path, fly=NonRepeatingFly(), quiet=True,
+        slow_comparison=False, twins_floor=True)).data
+    buf = StringIO()
+    experiment.print_summary(data, Console(file=buf, width=200))
+    text = buf.getvalue()
+    assert "twins' floor (two still-air flights of one seed), mm: baseline return 3.0" in text
+    assert "return wind-induced with the floor taken out, mm: baseline" in text

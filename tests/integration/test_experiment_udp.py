@@ -144,3 +144,18 @@ def test_map_beats_baseline_and_oracle_beats_pd_on_the_jet_mission(tmp_path):
     assert v["oracle"] < v["pd"], v
     w = {m: result.data["variants"][m]["return_wind_rmse_m"]["mean"] for m in RETURN_MODES}
     assert w["map"] < w["baseline"] < w["pd"], w
+
+
+def test_in_lockstep_the_twins_floor_is_exactly_zero(tmp_path):
+    """--twins-floor on the simulated vehicle in lockstep: the twin flown again repeats itself
+    byte for byte, so the floor is 0 and taking it out leaves the wind-induced figure as it was."""
+    result = run_experiment(load_mission(SHORT), ExperimentOptions(
+        lockstep=True, variants=("baseline",), repeats=1, out_dir=tmp_path, slow_comparison=False, quiet=True,
+        twins_floor=True))
+    floor = result.data["twins_floor"]
+    assert floor["variants"]["baseline"]["return_rmse_m"]["values"] == [0.0]
+    assert floor["variants"]["baseline"]["outbound_rmse_m"]["values"] == [0.0]
+    wind = result.data["variants"]["baseline"]["return_wind_rmse_m"]["values"]
+    assert wind[0] > 0.0 and floor["return_wind_rmse_floor_corrected_m"]["baseline"]["values"] == wind
+    a = (tmp_path / "still" / "baseline" / "seed1" / "flight.csv").read_bytes()
+    assert (tmp_path / "still_again" / "baseline" / "seed1" / "flight.csv").read_bytes() == a
