@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from groundstation.app import runlog
+from groundstation.app.experiment_plan import TWINS_FLOOR_DIR
 
 DT = 0.02
 """Control period of the hand-made logs, s."""
@@ -94,7 +95,7 @@ class NonRepeatingFly(FakeFly):
     def __call__(self, mission, options):
         result = super().__call__(mission, options)
         run_dir = Path(options.out_dir)
-        if "still_again" in run_dir.parts:
+        if TWINS_FLOOR_DIR in run_dir.parts:
             mode = mission.return_leg.mode
             write_log(run_dir / "flight.csv", [
                 ("takeoff", [(0, 0, 0.2)] * 5),

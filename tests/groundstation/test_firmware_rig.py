@@ -110,11 +110,7 @@ def test_ardupilot_takes_its_own_defaults_then_windbacks(tmp_path, monkeypatch):
         assert rig.firmware_cmd[i + 1] == f"{ARDUPILOT_HOME},0"
         assert f"--home={ARDUPILOT_HOME}" in rig.physics_cmd
         # localised by ArduPilot's simulated motion capture, as the paper's rig
-        assert ARDUPILOT_MOCAP_SERIAL in rig.firmware_cmd
-        parm = ARDUPILOT_PARAMS.read_text()
-        for line in ("VISO_TYPE 2", "SERIAL5_PROTOCOL 2", "EK3_SRC1_POSXY 6", "EK3_SRC1_VELXY 6",
-                     "EK3_SRC1_POSZ 6", "EK3_SRC1_YAW 6"):
-            assert line in parm.splitlines(), line
+        assert ARDUPILOT_MOCAP_SERIAL in rig.firmware_cmd   # the parameters that fuse it: next test
     finally:
         rig.cleanup_log()
 
