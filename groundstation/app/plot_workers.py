@@ -45,7 +45,7 @@ that keeps both cores busy (a lockstep SITL and the ground station's threads) is
 the landing nothing else runs and they draw at full speed."""
 
 STOP_TIMEOUT_S = 2.0
-"""Wall seconds a worker gets to exit after its input closes before it is killed."""
+"""Wall seconds the workers asked to draw get, together, to exit at ``close`` before they are killed."""
 
 
 class PlotWorkerError(RuntimeError):
@@ -132,17 +132,21 @@ class PlotWorkers:
         return written, notes
 
     def close(self) -> None:
-        """Stop every worker still there: its input closed (it exits), then killed if it lingers."""
+        """Stop every worker still there. One never asked to draw holds nothing and is killed at
+        once: it may still be importing matplotlib at the lowest priority, and on a loaded machine
+        waiting for it to read the end of its input held an aborted flight's exit by seconds. One
+        that was asked gets until a common deadline to exit, then is killed."""
+        deadline = time.monotonic() + STOP_TIMEOUT_S
         for proc in self.procs:
-            if proc.poll() is None:
+            if proc.poll() is None and proc.stdin is not None and not proc.stdin.closed:
+                proc.kill()
                 try:
-                    if proc.stdin is not None and not proc.stdin.closed:
-                        proc.stdin.close()
+                    proc.stdin.close()
                 except OSError:
                     pass
         for proc in self.procs:
             try:
-                proc.wait(timeout=STOP_TIMEOUT_S)
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()

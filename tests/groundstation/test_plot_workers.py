@@ -1,6 +1,7 @@
 """plot_workers: the figures drawn by processes started before the run was over, the same files
 as drawn inline; a worker that fails or never answers is said, and the plots drawn here instead."""
 
+import signal
 import sys
 
 import pytest
@@ -88,11 +89,27 @@ def test_a_worker_that_never_answers_times_out_and_is_stopped(tmp_path):
 
 
 def test_a_worker_whose_input_closes_without_a_request_exits():
+    # the ground station died, or closed the pipe: the worker ends by itself
     workers = plot_workers.PlotWorkers(1)
     workers.start()
     proc = workers.procs[0]
+    try:
+        proc.stdin.close()
+        assert proc.wait(timeout=60) == 0
+    finally:
+        workers.close()
+
+
+def test_close_kills_a_worker_never_asked_to_draw_rather_than_wait_for_it():
+    # a worker still importing (here: one that reads its input only after 1 s, within the stop
+    # timeout, then exits 0) holds nothing; an aborted flight's exit must not wait for it
+    workers = plot_workers.PlotWorkers(2, command=[sys.executable, "-c",
+                                                   "import sys, time; time.sleep(1); sys.stdin.read()"])
+    workers.start()
+    procs = list(workers.procs)
     workers.close()
-    assert proc.returncode == 0
+    assert [p.returncode for p in procs] == [-signal.SIGKILL, -signal.SIGKILL]
+    assert workers.procs == []
 
 
 def test_an_unknown_figure_is_refused(tmp_path):
