@@ -2,7 +2,9 @@
 
 The file is ``numpy``'s npz with the arrays ``t_s`` (n,), ``pos_ned_m``, ``vel_ned_m_s``,
 ``force_ned_n``, ``torque_frd_nm`` (n, 3) (DESIGN "What a flight writes";
-``dmap.MAP_ARRAYS``) and ``meta``, a JSON object as a string. :func:`save_map` writes it
+``dmap.MAP_ARRAYS``), a merged map's per-sample ``trips`` and ``force_std_ned_n``
+(``trips.TRIP_ARRAYS``), a learnt return's ``return_*`` arrays of their own length
+(``learning.LEARNING_ARRAYS``) and ``meta``, a JSON object as a string. :func:`save_map` writes it
 atomically (``atomic.write_atomic``); :func:`load_map` checks it and raises
 :class:`MapFileError` naming the file and the problem. The map itself stays pure math: this
 module goes through its public ``arrays()`` and ``from_arrays()`` only.
@@ -18,6 +20,7 @@ import numpy as np
 
 from groundstation.app.atomic import AtomicWriteError, write_atomic
 from groundstation.method.dmap import MAP_ARRAYS, DisturbanceMap, check_arrays
+from groundstation.method.learning import LEARNING_ARRAYS, ReturnLearning
 from groundstation.method.trips import TRIP_ARRAYS
 
 __all__ = ["MapFileError", "save_map", "load_map"]
@@ -53,6 +56,8 @@ def save_map(path: str | os.PathLike, dmap: DisturbanceMap, meta: dict | None = 
     arrays = dmap.arrays()
     for name, values in dmap.extra.items():
         arrays[name] = np.asarray(values, dtype=float)
+    if dmap.learning is not None:
+        arrays.update(dmap.learning.arrays())
     try:
         write_atomic(path, lambda f: np.savez(f, meta=np.array(meta_json), **arrays))
     except AtomicWriteError as exc:
@@ -100,6 +105,7 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
                                          f"(found: {', '.join(sorted(names)) or 'none'})")
             data = {k: npz[k] for k in MAP_ARRAYS}
             extra = {k: npz[k] for k in TRIP_ARRAYS if k in names}
+            learnt = {k: npz[k] for k in LEARNING_ARRAYS if k in names}
             meta_raw = npz["meta"] if "meta" in names else None
     except MapFileError:
         raise
@@ -120,6 +126,7 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
                 or not np.isfinite(v.astype(float)).all():
             raise MapFileError(path, f"array {k} must be {n} finite numbers{f' x {w}' if w else ''}, got shape "
                                      f"{v.shape}")
+    learning = _learning(path, learnt)
     meta: dict = {}
     if meta_raw is not None:
         try:
@@ -130,4 +137,26 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
             raise MapFileError(path, f"meta is a JSON {type(meta).__name__}, expected an object")
     dmap = DisturbanceMap.from_arrays(meta=meta, **data)
     dmap.extra = {k: v.astype(float) for k, v in extra.items()}
+    dmap.learning = learning
     return dmap
+
+
+def _learning(path: str, arrays: dict) -> ReturnLearning | None:
+    """The learnt return of a map file (None: it has none), its arrays checked."""
+    if not arrays:
+        return None
+    missing = [k for k in LEARNING_ARRAYS if k not in arrays]
+    if missing:
+        raise MapFileError(path, f"a learnt return needs every one of {', '.join(LEARNING_ARRAYS)}; "
+                                 f"missing {', '.join(missing)}")
+    m = len(arrays["return_t_s"]) if arrays["return_t_s"].ndim == 1 else -1
+    for k, w in LEARNING_ARRAYS.items():
+        v = arrays[k]
+        if not np.issubdtype(v.dtype, np.number) or v.shape != ((m, w) if w else (m,)) \
+                or not np.isfinite(v.astype(float)).all():
+            raise MapFileError(path, f"array {k} must be {max(m, 0)} finite numbers{f' x {w}' if w else ''} "
+                                     f"(the length of return_t_s), got shape {v.shape}")
+    t = arrays["return_t_s"].astype(float)
+    if m > 1 and not (np.diff(t) > 0).all():
+        raise MapFileError(path, "array return_t_s must increase")
+    return ReturnLearning.from_arrays(arrays)

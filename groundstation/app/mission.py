@@ -24,7 +24,7 @@ low-pass filters),
 ``map.vertical_lookahead_s`` (look-ahead of the vertical force), ``map.lag_compensation`` and
 ``map.delay_compensation`` (the record moved back by its estimate's delay; docs/control.md),
 ``map.response_smoothing`` (the record low-passed to the vehicle's response at the return's
-speed) and ``signing_key_file`` (MAVLink 2
+speed), ``map.return_learning`` (with ``--map``, the earlier trips' returns learnt) and ``signing_key_file`` (MAVLink 2
 signing; a relative path is relative to the mission file).
 """
 
@@ -200,6 +200,9 @@ class MapSpec:
     # "Smoothing the record to the vehicle's response") where the lag compensation is the shift;
     # false feeds it as recorded
     response_smoothing: bool = True
+    # with --map, feed forward what the feedback still did on the earlier trips' returns, shrunk
+    # to the part that repeats (method.learning; docs/control.md "Learning the return over trips")
+    return_learning: bool = True
 
 
 @dataclass(frozen=True)

@@ -200,6 +200,7 @@ _MAP = Record(MapSpec, {
     "lag_compensation": Choice(("auto",) + LAG_COMPENSATIONS),
     "delay_compensation": _flag,
     "response_smoothing": _flag,
+    "return_learning": _flag,
 })
 _SAFETY = Record(SafetySpec, {
     "geofence_min_ned_m": _POINT,

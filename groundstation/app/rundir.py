@@ -368,6 +368,7 @@ class FlightFacts:
     truth_frame_offset_m: tuple[float, float, float] | None = None
     record_delay_s: float | None = None  # how far back the record was moved for the return, s (None: not moved)
     record_smoothing_m: float | None = None  # the record's smoothing sigma along the path, m (None: not smoothed)
+    return_learning: dict | None = None  # method.learning.ReturnLearner.facts (None: not learning)
 
 
 def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | None, facts: FlightFacts, *,
@@ -401,7 +402,8 @@ def write_report(run_dir: Path, mission: Mission, aborted: bool, reason: str | N
                 "lag_compensation": (facts.response_lag or {}).get("lag_compensation", mission.map.lag_compensation),
                 "delay_compensation_s": facts.record_delay_s,
                 "response_smoothing_m": facts.record_smoothing_m,
-                "samples": facts.map_samples, "trips": facts.trips},
+                "samples": facts.map_samples, "trips": facts.trips,
+                "return_learning": facts.return_learning},
         "estimator": {"force_cutoff_hz": mission.estimator.force_cutoff_hz,
                       "residual_cutoff_hz": mission.estimator.residual_cutoff_hz,
                       "bias_cutoff_hz": mission.estimator.bias_cutoff_hz,

@@ -48,7 +48,7 @@ from groundstation.link.profiles import AttitudeSetpointSender, AutopilotProfile
 from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
 from groundstation.method import estimation
-from groundstation.method.control import DEFAULT_ACC_LEAD_S, TICK_S, PositionController
+from groundstation.method.control import DEFAULT_ACC_LEAD_S, DEFAULT_INNER_LOOP, TICK_S, PositionController
 from groundstation.method.dmap import response_smoothing_sigma_m
 from groundstation.method.frames import euler_to_quat
 from groundstation.method.hover import WINDOW_S as HOVER_WINDOW_S, HoverThrustScale
@@ -56,6 +56,7 @@ from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
 from groundstation.method.velocity import HORIZONTAL, VERTICAL, PositionVelocity, VelocityCheck
+from groundstation.method.learning import ReturnLearner, learning_design
 from groundstation.method.return_modes import MapOptions, ReturnContext, ReturnModeError, ReturnTick, start_return_mode
 
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
@@ -188,6 +189,7 @@ class FlightRunner:
         self.record_delay_s: float | None = None  # the record's delay compensated on the return, s
         self.record_smoothing_m: float | None = None  # the record's smoothing sigma on the return, m
         self._return_records = None  # the records the return may feed forward, once prepared
+        self.learner: ReturnLearner | None = None  # the return learnt over trips (method.learning), once prepared
         self.truth_frame_offset_m: tuple[float, float, float] | None = None  # local minus TRUE_POS at take-off
         session.on_warning = self._warn
         self.link_lost = False  # the flight ended because nothing reached the vehicle any more
@@ -453,6 +455,62 @@ class FlightRunner:
                 smoothed.build_index()
         return dmap, smoothed, sigma, lag_s
 
+    def _learning_wanted(self) -> bool:
+        return self.mission.return_leg.mode == "map" and self.mission.map.return_learning
+
+    @functools.cached_property
+    def _return_start_s(self) -> float:
+        return self.reference.phase_times["return"][0]
+
+    def _learner(self) -> ReturnLearner:
+        """The return's learner (method.learning), made at the hold (a few ms: the earlier trips'
+        reference compared with this one's) or at the return's first tick without a hold. The
+        lead and the Q filter follow from the position gains on the design's inner loop, which
+        the feedback lead restores on a slower vehicle (docs/control.md)."""
+        if self.learner is None:
+            g = self.controller.gains
+            h = learning_design(g.kp_1_s2[0], g.kd_1_s[0], DEFAULT_INNER_LOOP.horizontal)
+            v = learning_design(g.kp_1_s2[2], g.kd_1_s[2], DEFAULT_INNER_LOOP.vertical)
+            prior = self.prior_map.learning if self.prior_map is not None else None
+            t0, t1 = self.reference.phase_times["return"]
+            self.learner = ReturnLearner(prior, (h, h, v), lambda t: self.reference.sample(t0 + t).pos_ned_m,
+                                         t1 - t0, TICK_S)
+            f = self.learner.facts
+            if self.learner.used:
+                self.say(f"return learnt over {f['prior_trips']} earlier trips fed forward (weights N/E/D "
+                         + "/".join(f"{w:.2f}" for w in f["weights"]) + f", up to {f['max_correction_n']:.3f} N)")
+            elif prior is not None:
+                self.say(f"return learning: nothing fed this trip: {f['reason']}")
+        return self.learner
+
+    def _learn(self, t: float, ref: ReferenceSample, cmd, learnt) -> None:
+        """The position loop's feedback force this tick, for the learning; at the end of what it
+        needs, this trip folded in, carried by map.npz from now on."""
+        tr = t - self._return_start_s
+        lr = self.learner
+        if not lr.wants(tr):
+            return
+        if tr > lr.duration_s + max(d.lead_s for d in lr.designs):
+            result = lr.finish(self._restarted_near)
+            if result is not None:
+                self.files.dmap.learning = result
+                self.say(f"return learnt: {lr.facts['trips']} trips folded in")
+            return
+        m = self.controller.mass_kg
+        self.learner.add(tr, [m * (cmd.accel_cmd_ned_m_s2[i] - ref.acc_ned_m_s2[i]) for i in range(3)], learnt)
+
+    def _restarted_near(self, positions) -> np.ndarray | None:
+        """Per position, whether this trip's merge started the record within the map's reach
+        again (the flow there changed: what the earlier returns learnt there is stale)."""
+        if self.trips is None or "trips" not in self.files.dmap.extra:
+            return None
+        fresh = self.files.dmap.extra["trips"] <= 1.0
+        if not fresh.any():
+            return np.zeros(len(positions), dtype=bool)
+        from scipy.spatial import cKDTree
+        d, _ = cKDTree(self.files.dmap.pos_ned_m[fresh]).query(np.asarray(positions, dtype=float))
+        return d <= self.mission.map.max_distance_m
+
     def _take_record_delay(self) -> None:
         """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the
         hold, where a late setpoint does no harm, rather than at the return's first tick)."""
@@ -474,7 +532,14 @@ class FlightRunner:
             fd_used, fd_ff = answer.subtract_ned_n, answer.fed_forward_ned_n
         else:
             fd_used = fd_est
+        learnt = None
+        if phase == "return" and flying and fd_used is not None and self._learning_wanted():
+            learnt = self._learner().correction_at(t - self._return_start_s)
+            if learnt is not None:
+                fd_used = np.asarray(fd_used, dtype=float) - learnt   # a force added to the command
         cmd = self.controller.update(s.pos_ned_m, vel, ref, self.yaw_rad, fd_used)
+        if self.learner is not None and flying and phase in ("return", "land"):
+            self._learn(t, ref, cmd, learnt)
         self.send(cmd.q_wxyz, cmd.thrust_n, s.time_ms)
         if flying and self.estimate.airborne:
             self.timing.leads.add(cmd.q_wxyz, s.q_wxyz)
@@ -500,6 +565,8 @@ class FlightRunner:
                 self._take_record_delay()
             elif self._return_records is None and self.files.map_complete and self.mission.return_leg.mode == "map":
                 self._return_records = self._prepare_return_records()   # a tick after the delay's
+            elif self.learner is None and self._return_records is not None and self._learning_wanted():
+                self._learner()   # a tick after the records'
 
         err = math.dist(s.pos_ned_m, ref.pos_ned_m)
         self.log(s, t, ref, phase, fd_est, fd_ff, tau)
@@ -589,6 +656,8 @@ class FlightRunner:
         m = self.mission
         self.trips = self.files.merge_prior(self.prior_map, m.map.k, m.map.max_distance_m,
                                             m.vehicle.rotor_drag_1_s or 0.0, m.vehicle.mass_kg)
+        # the earlier returns' learning stays with the map until this return, flown to its end, adds to it
+        self.files.dmap.learning = self.prior_map.learning
         self.say(f"map: this trip merged with {self.trips['prior_samples']} samples of earlier trips: "
                  f"{self.trips['mean_trips']:.1f} trips per location on average; {self.trips['forgotten']} "
                  "locations where the flow changed start again")
@@ -622,4 +691,5 @@ class FlightRunner:
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),
                                   thrust_scale=self.hover.as_dict() if self.hover is not None else None,
                                   trips=self.trips, truth_frame_offset_m=self.truth_frame_offset_m,
-                                  record_delay_s=self.record_delay_s, record_smoothing_m=self.record_smoothing_m)
+                                  record_delay_s=self.record_delay_s, record_smoothing_m=self.record_smoothing_m,
+                                  return_learning=self.learner.facts if self.learner is not None else None)

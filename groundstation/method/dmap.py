@@ -133,6 +133,8 @@ class DisturbanceMap:
         # per-sample arrays beyond MAP_ARRAYS, by file name: a map merged over trips carries its
         # trip count and spread (method.trips.TRIP_ARRAYS); map.npz writes and reads them
         self.extra: dict[str, np.ndarray] = {}
+        # a learnt return (method.learning.ReturnLearning) the map file carries beside the record
+        self.learning = None
         self._n = 0
         self._cap = _INITIAL_CAPACITY
         self._data = {name: np.empty((self._cap, w) if w else self._cap) for name, w in MAP_ARRAYS.items()}
@@ -217,6 +219,7 @@ class DisturbanceMap:
         """An independent copy (e.g. to save from another thread while recording goes on)."""
         m = DisturbanceMap.from_arrays(meta=self.meta, **self.arrays())
         m.extra = {k: np.array(v, dtype=float) for k, v in self.extra.items()}
+        m.learning = self.learning
         return m
 
     @classmethod

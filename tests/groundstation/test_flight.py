@@ -671,3 +671,41 @@ def test_a_kick_stamps_the_newest_position_received_even_if_the_loop_never_took_
     fake.telemetry.position_time_ms, fake.clock.last_tick_ms = -1, None  # nothing yet: the setpoint's own stamp
     FlightRunner._kick(fake)
     assert stamps == [1020, 1000, 1020, 1000, None]
+
+
+def test_trips_on_a_vehicle_that_repeats_itself_learn_the_return(tmp_path, flown):
+    # the fake repeats a flight exactly: trips 1 and 2 fly the same return (nothing learnt is fed
+    # before two trips), their spread is 0, so trip 3 is fed their whole mean, and the repeating
+    # error it removes makes its return better than trip 1's (the learning contracts the error
+    # wherever its filter passes: method.learning)
+    from groundstation.app.mapfile import load_map
+
+    first = flown[0]
+    learnt = load_map(first.run_dir / "map.npz").learning
+    assert learnt is not None and np.all(learnt.trips == 1)
+    assert first.report["map"]["return_learning"]["learnt"] and not first.report["map"]["return_learning"]["used"]
+    second, _ = run(tmp_path, mission(), name="trip2", prior_map=load_map(first.run_dir / "map.npz"))
+    lr2 = second.report["map"]["return_learning"]
+    assert not lr2["used"] and "fewer than 2" in lr2["reason"] and lr2["trips"] == 2
+    third, _ = run(tmp_path, mission(), name="trip3", prior_map=load_map(second.run_dir / "map.npz"))
+    lr3 = third.report["map"]["return_learning"]
+    assert lr3["used"] and lr3["prior_trips"] == 2 and min(lr3["weights"][:2]) > 0.99
+    assert lr3["max_correction_n"] > 0.0
+    for earlier in (first, second):
+        assert third.report["legs"]["return"]["rmse_m"] < earlier.report["legs"]["return"]["rmse_m"]
+    # switched off, nothing is fed and the map carries the earlier trips' learning unchanged
+    off, _ = run(tmp_path, mission(**{"map.return_learning": False}), name="off",
+                 prior_map=load_map(second.run_dir / "map.npz"))
+    assert off.report["map"]["return_learning"] is None
+    kept = load_map(off.run_dir / "map.npz").learning
+    assert np.array_equal(kept.mean_ned_n, load_map(second.run_dir / "map.npz").learning.mean_ned_n)
+
+
+def test_a_learnt_return_of_another_reference_is_not_fed(tmp_path, flown):
+    from groundstation.app.mapfile import load_map
+
+    prior = load_map(flown[0].run_dir / "map.npz")
+    prior.learning.trips[:] = 2   # as if two trips had learnt it
+    faster, _ = run(tmp_path, mission(**{"return.speed_m_s": 0.8}), prior_map=prior)
+    lr = faster.report["map"]["return_learning"]
+    assert not lr["used"] and "differs" in lr["reason"]
