@@ -70,6 +70,7 @@ class MapData:
     meta: dict = field(default_factory=dict)
     trips: np.ndarray | None = None  # per sample, a map merged over trips (method.trips)
     force_std_ned_n: np.ndarray | None = None  # the force's spread over those trips, N
+    learning: object | None = None  # the learnt return (method.learning.ReturnLearning), if any
 
     def __len__(self) -> int:
         return len(self.pos_ned_m)
@@ -88,7 +89,8 @@ def read_map(path: str | os.PathLike) -> MapData:
     extra = dmap.extra
     return MapData(path, np.array(dmap.pos_ned_m, dtype=float), np.array(dmap.force_ned_n, dtype=float),
                    np.array(dmap.torque_frd_nm, dtype=float), np.array(dmap.vel_ned_m_s, dtype=float),
-                   np.array(dmap.t_s, dtype=float), dict(dmap.meta), extra.get("trips"), extra.get("force_std_ned_n"))
+                   np.array(dmap.t_s, dtype=float), dict(dmap.meta), extra.get("trips"), extra.get("force_std_ned_n"),
+                   dmap.learning)
 
 
 def phase_segments(table: FlightTable, period_s: float = TICK_S) -> list[tuple[str, float, float]]:

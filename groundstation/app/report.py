@@ -23,6 +23,7 @@ from groundstation.app import plots
 from groundstation.app.atomic import AtomicWriteError
 from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_OK
 from groundstation.app.runlog import RunFileError, read_flight_csv, read_report
+from groundstation.method.control import TICK_S
 
 REPORT_FILE = "report.json"
 
@@ -210,6 +211,14 @@ def map_show_command(path: str | os.PathLike, console: Console | None = None) ->
         if dmap.torque_frd_nm is not None:
             _range_rows(table, "torque", dmap.torque_frd_nm, ("x", "y", "z"), "mN m", TORQUE_SHOWN_SCALE)
         console.print(table)
+    lr = dmap.learning
+    if lr is not None and len(lr):
+        _, f = lr.correction(TICK_S)
+        console.print(f"learnt return: {len(lr)} samples over {lr.t_s[-1] - lr.t_s[0]:.2f} s, "
+                      f"{lr.trips.min():.0f}-{lr.trips.max():.0f} trips; the next trip on this route is fed "
+                      + "/".join(f"{w:.2f}" for w in lr.weights()) + " of its mean (N/E/D), up to "
+                      f"{float(np.max(np.linalg.norm(f, axis=1))) if len(f) else 0.0:.3f} N",
+                      highlight=False, markup=False, soft_wrap=True)
     if dmap.meta:
         console.print("meta: " + ", ".join(f"{k}={v}" for k, v in dmap.meta.items()), highlight=False,
                       markup=False, soft_wrap=True)

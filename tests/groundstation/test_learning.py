@@ -206,3 +206,23 @@ def test_a_map_file_with_a_broken_learnt_return_is_refused_naming_the_array(tmp_
     np.savez(tmp_path / "nan.npz", **base, **bad)
     with pytest.raises(MapFileError, match="return_need_mean_ned_n"):
         load_map(tmp_path / "nan.npz")
+
+
+def test_map_show_says_what_the_next_trip_would_be_fed(tmp_path):
+    import io
+
+    from rich.console import Console
+
+    from groundstation.app.report import map_show_command
+
+    _, xs = needs(2, 0.1, 0.0)
+    m = DisturbanceMap()
+    for i in range(5):
+        m.append(0.1 * i, (0.0, 0.1 * i, -1.0), (0.0, 0.1, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    m.learning = folded(xs)
+    save_map(tmp_path / "map.npz", m)
+    out = io.StringIO()
+    assert map_show_command(tmp_path / "map.npz", Console(file=out, width=200)) == 0
+    line = next(x for x in out.getvalue().splitlines() if x.startswith("learnt return"))
+    assert f"{len(T)} samples over 2.50 s, 2-2 trips" in line and "fed 1.00/1.00/" in line
+    assert "up to 0.100 N" in line   # the profile's amplitude, 0.1 N
