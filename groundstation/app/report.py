@@ -214,9 +214,11 @@ def map_show_command(path: str | os.PathLike, console: Console | None = None) ->
     lr = dmap.learning
     if lr is not None and len(lr):
         _, f = lr.correction(TICK_S)
-        console.print(f"learnt return: {len(lr)} samples over {lr.t_s[-1] - lr.t_s[0]:.2f} s, "
-                      f"{lr.trips.min():.0f}-{lr.trips.max():.0f} trips; the next trip on this route is fed "
-                      + "/".join(f"{w:.2f}" for w in lr.weights()) + " of its mean (N/E/D), up to "
+        steps = int(lr.steps.max()) if len(lr) else 0
+        console.print(f"learnt return: {len(lr)} samples over {lr.t_s[-1] - lr.t_s[0]:.2f} s, measured on "
+                      f"{lr.trips.min():.0f}-{lr.trips.max():.0f} trips without it (repeating share "
+                      + "/".join(f"{w:.2f}" for w in lr.weights()) + f" N/E/D), {steps} learning "
+                      f"step{'' if steps == 1 else 's'}; the next trip on this route is fed up to "
                       f"{float(np.max(np.linalg.norm(f, axis=1))) if len(f) else 0.0:.3f} N",
                       highlight=False, markup=False, soft_wrap=True)
     if dmap.meta:

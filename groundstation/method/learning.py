@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ReturnLearning", "ReturnLearner", "LEARNING_ARRAYS", "MAX_TRIPS", "MIN_TRIPS", "REFERENCE_TOLERANCE_M",
-           "RAMP_S", "learning_design", "needed_force", "smooth", "fold", "ramp_in"]
+           "RAMP_S", "LEARNING_GAIN", "learning_design", "needed_force", "smooth", "fold", "ramp_in"]
 
 MAX_TRIPS = 10
 """The mean counts at most this many trips (as ``method.trips.MAX_TRIPS``): a slowly drifting
@@ -51,7 +51,7 @@ one it was learnt on, at the same times (m): a return flown at another speed, fr
 with another profile is another trajectory, whose errors the learning does not know."""
 
 LEARNING_ARRAYS = {"return_t_s": 0, "return_ref_ned_m": 3, "return_need_mean_ned_n": 3,
-                   "return_need_m2_ned_n2": 3, "return_trips": 0}
+                   "return_need_m2_ned_n2": 3, "return_trips": 0, "return_correction_ned_n": 3, "return_steps": 0}
 """map.npz's arrays of a learnt return (name: width, 0 for a vector), all of one length."""
 
 
@@ -128,27 +128,32 @@ def needed_force(t_s, feedback_ned_n, applied_ned_n, designs, tick_s: float) -> 
 
 @dataclass
 class ReturnLearning:
-    """A learnt return: per sample of the return's time, its reference position, the needed
-    force's mean and Welford sum of squares over trips, and the trips folded in."""
+    """A learnt return, per sample of the return's time: its reference position; the needed
+    force's mean, Welford sum of squares and count over the trips flown *without* a learnt force
+    (the measurement of how much repeats, :meth:`weights`); the learnt force the next trip feeds
+    (``correction_ned_n``, before its ramps) and the learning steps taken there (``steps``)."""
 
     t_s: np.ndarray
     ref_ned_m: np.ndarray
     mean_ned_n: np.ndarray
     m2_ned_n2: np.ndarray
     trips: np.ndarray
+    correction_ned_n: np.ndarray
+    steps: np.ndarray
 
     def __len__(self) -> int:
         return len(self.t_s)
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {"return_t_s": self.t_s, "return_ref_ned_m": self.ref_ned_m, "return_need_mean_ned_n": self.mean_ned_n,
-                "return_need_m2_ned_n2": self.m2_ned_n2, "return_trips": self.trips}
+                "return_need_m2_ned_n2": self.m2_ned_n2, "return_trips": self.trips,
+                "return_correction_ned_n": self.correction_ned_n, "return_steps": self.steps}
 
     @classmethod
     def from_arrays(cls, arrays: dict) -> "ReturnLearning":
         a = {k: np.asarray(arrays[k], dtype=float) for k in LEARNING_ARRAYS}
         return cls(a["return_t_s"], a["return_ref_ned_m"], a["return_need_mean_ned_n"], a["return_need_m2_ned_n2"],
-                   a["return_trips"])
+                   a["return_trips"], a["return_correction_ned_n"], a["return_steps"])
 
     def mismatch_m(self, reference_at) -> float:
         """The largest distance, m, between this learning's reference and ``reference_at(t)``
@@ -157,7 +162,8 @@ class ReturnLearning:
         return float(np.max(np.linalg.norm(ref - self.ref_ned_m, axis=1))) if len(ref) else math.inf
 
     def weights(self) -> np.ndarray:
-        """The shrinkage per axis, ``R / (R + N / n)`` over the samples with at least MIN_TRIPS."""
+        """The repeating share per axis, ``R / (R + N / n)``, over the samples measured on at
+        least MIN_TRIPS trips without a learnt force (0 where none is)."""
         ok = self.trips >= MIN_TRIPS
         if not ok.any():
             return np.zeros(3)
@@ -171,16 +177,23 @@ class ReturnLearning:
         return w
 
     def correction(self, tick_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """``(t_s, force)``: the force to add to the return's command, N (module docstring). Zero
-        where fewer than MIN_TRIPS trips were folded in; ramped in and out over ``RAMP_S`` from
-        such stretches and from the return's two ends, so the command does not jump."""
-        ok = self.trips >= MIN_TRIPS
-        return self.t_s, self.mean_ned_n * self.weights()[None, :] * ramp_in(ok, RAMP_S / tick_s)[:, None]
+        """``(t_s, force)``: the force to add to the return's command, N, ramped in and out over
+        ``RAMP_S`` at the return's ends and wherever no step was taken, so the command does not jump."""
+        ok = self.steps > 0
+        return self.t_s, self.correction_ned_n * ramp_in(ok, RAMP_S / tick_s)[:, None]
 
 
 RAMP_S = 0.1
 """The learnt correction fades in and out over this long (s): five ticks, a tenth of the return's
 speed-up at the shipped missions' 2 m/s^2 and 2 m/s."""
+
+LEARNING_GAIN = 0.5
+"""The learning gain ``gamma`` of ``c <- c + gamma w (needed - applied)``. With gain 1 the
+learning contracts where ``T e^{jw lead}`` lies in the disc of centre 1 and radius 1; with 0.5 in
+the disc of centre 2 and radius 2: a closed loop that answers a fed force with up to four times it
+in phase. Measured on ArduPilot's firmware (docs/results.md "Trips on the same route"), its loop
+answered the learnt force with 1.1-2.9 times it at 0.2-1.6 Hz, within 36 degrees: outside gain
+1's disc, inside gain 0.5's (``|1 - T/2|`` 0.3-0.8)."""
 
 
 def ramp_in(ok: np.ndarray, ramp_samples: float) -> np.ndarray:
@@ -188,7 +201,6 @@ def ramp_in(ok: np.ndarray, ramp_samples: float) -> np.ndarray:
     sample that is not ``ok`` (the samples before the first and after the last count as not ok)."""
     ok = np.asarray(ok, dtype=bool)
     m = len(ok)
-    big = float(m + 1)
     left = np.empty(m)
     right = np.empty(m)
     d = 0.0
@@ -199,43 +211,70 @@ def ramp_in(ok: np.ndarray, ramp_samples: float) -> np.ndarray:
     for i in range(m - 1, -1, -1):
         d = d + 1.0 if ok[i] else 0.0
         right[i] = d
-    dist = np.minimum(np.minimum(left, right), big)
-    return np.minimum(dist / max(ramp_samples, 1.0), 1.0)
+    return np.minimum(np.minimum(left, right) / max(ramp_samples, 1.0), 1.0)
 
 
-def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, *, restart=None,
-         max_trips: int = MAX_TRIPS) -> ReturnLearning:
-    """This trip's needed force folded into ``prior`` (None: the first trip), on this trip's
-    samples. ``restart`` (bool per sample) marks samples where the prior is stale (the record's
-    merge started the flow there again): they start again from this trip. The prior is taken at
-    the nearest of its samples in time; samples beyond its end start again."""
+def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned_n=None, *, restart=None,
+         max_trips: int = MAX_TRIPS, gain: float = LEARNING_GAIN) -> ReturnLearning:
+    """This trip's needed force learnt into ``prior`` (None: the first trip), on this trip's
+    samples (the prior taken at the nearest of its samples in time; beyond its ends it starts
+    again). ``applied_ned_n``: the learnt force this trip flew (None: none).
+
+    - A trip flown without a learnt force is folded into the statistics (Welford, the prior
+      counting for at most ``max_trips - 1`` trips, its variance kept).
+    - Once the statistics span MIN_TRIPS trips, the correction is the classic update
+      ``c + gain w (needed - applied)`` per axis (``w`` :meth:`ReturnLearning.weights`), the
+      first step from the statistics' mean (every trip in it flew none).
+    - ``restart`` (bool per sample): the record's merge started the flow there again, so the
+      statistics and the correction start again from this trip."""
     t = np.asarray(t_s, dtype=float)
     x = np.asarray(needed_ned_n, dtype=float)
     m = len(t)
+    applied = np.zeros((m, 3)) if applied_ned_n is None else np.asarray(applied_ned_n, dtype=float)
+    flew_none = applied_ned_n is None or not np.any(applied)
     if prior is None or len(prior) == 0:
         mean, m2, n = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
+        corr, steps = np.zeros((m, 3)), np.zeros(m)
     else:
-        j = np.clip(np.searchsorted(prior.t_s, t), 1, len(prior.t_s) - 1)
-        j = np.where(np.abs(prior.t_s[j - 1] - t) <= np.abs(prior.t_s[j] - t), j - 1, j)
+        j = np.clip(np.searchsorted(prior.t_s, t), 1, len(prior.t_s) - 1) if len(prior) > 1 else np.zeros(m, int)
+        if len(prior) > 1:
+            j = np.where(np.abs(prior.t_s[j - 1] - t) <= np.abs(prior.t_s[j] - t), j - 1, j)
         inside = (t >= prior.t_s[0] - 1e-9) & (t <= prior.t_s[-1] + 1e-9)
-        mean = prior.mean_ned_n[j].copy()
-        m2 = prior.m2_ned_n2[j].copy()
+        mean, m2 = prior.mean_ned_n[j].copy(), prior.m2_ned_n2[j].copy()
         n = np.where(inside, prior.trips[j], 0.0)
+        corr = np.where(inside[:, None], prior.correction_ned_n[j], 0.0)
+        steps = np.where(inside, prior.steps[j], 0.0)
     if restart is not None:
-        n = np.where(np.asarray(restart, dtype=bool), 0.0, n)
-    # the prior counts for at most max_trips - 1 trips: its variance kept, its weight capped
-    cap = float(max_trips - 1)
-    over = n > cap
-    if over.any():
-        m2[over] *= ((cap - 1.0) / np.maximum(n[over] - 1.0, 1.0))[:, None]
-        n = np.where(over, cap, n)
+        r = np.asarray(restart, dtype=bool)
+        n, steps = np.where(r, 0.0, n), np.where(r, 0.0, steps)
+        corr = np.where(r[:, None], 0.0, corr)
+        flew_none = flew_none or not np.any(applied[~r])
+        applied = np.where(r[:, None], 0.0, applied)
     mean = np.where(n[:, None] > 0, mean, 0.0)
     m2 = np.where(n[:, None] > 0, m2, 0.0)
-    n1 = n + 1.0
-    delta = x - mean
-    mean = mean + delta / n1[:, None]
-    m2 = m2 + delta * (x - mean)
-    return ReturnLearning(t.copy(), np.asarray(ref_ned_m, dtype=float).copy(), mean, m2, n1)
+    fresh = steps == 0          # no learnt force there yet: this trip measures how much repeats
+    if flew_none or fresh.any():
+        upd = fresh if not flew_none else np.ones(m, dtype=bool)
+        cap = float(max_trips - 1)
+        over = upd & (n > cap)
+        if over.any():
+            m2[over] *= ((cap - 1.0) / np.maximum(n[over] - 1.0, 1.0))[:, None]
+            n = np.where(over, cap, n)
+        n1 = np.where(upd, n + 1.0, n)
+        delta = np.where(upd[:, None], x - mean, 0.0)
+        mean = mean + delta / np.maximum(n1, 1.0)[:, None]
+        m2 = m2 + delta * (x - mean)
+        n = n1
+    out = ReturnLearning(t.copy(), np.asarray(ref_ned_m, dtype=float).copy(), mean, m2, n, corr, steps)
+    w = out.weights()
+    if np.any(w > 0.0):
+        measured = n >= MIN_TRIPS
+        first = measured & (steps == 0)
+        later = steps > 0
+        out.correction_ned_n = np.where(first[:, None], gain * w * mean,
+                                        np.where(later[:, None], corr + gain * w * (x - applied), corr))
+        out.steps = np.where(first | later, steps + 1.0, steps)
+    return out
 
 
 class ReturnLearner:
@@ -262,7 +301,8 @@ class ReturnLearner:
                             "smoothing_s": [d.smoothing_s for d in self.designs],
                             "prior_trips": int(np.max(prior.trips)) if prior is not None and len(prior) else 0,
                             "used": False, "reason": None, "weights": None, "max_correction_n": 0.0,
-                            "learnt": False, "not_learnt": None, "trips": None}
+                            "learnt": False, "not_learnt": None, "trips": None, "steps": None,
+                            "gain": LEARNING_GAIN}
         if prior is None or len(prior) == 0:
             self.facts["reason"] = "no earlier trip learnt this return"
             return
@@ -277,6 +317,9 @@ class ReturnLearner:
         self.facts["weights"] = [float(x) for x in w]
         if int(np.max(prior.trips)) < MIN_TRIPS:
             self.facts["reason"] = f"fewer than {MIN_TRIPS} earlier trips: how much repeats is not known yet"
+            return
+        if not np.any(w > 0.0):
+            self.facts["reason"] = "nothing of the earlier trips' feedback repeats (weights 0)"
             return
         if not np.any(f):
             self.facts["reason"] = "nothing of the earlier trips' feedback repeats (weights 0)"
@@ -321,8 +364,10 @@ class ReturnLearner:
         ref = np.array([self.reference_at(x) for x in tr], dtype=float)
         need = needed_force(tr, (t, np.asarray(self._fb)), np.asarray(self._applied)[ret], self.designs, self.tick_s)
         restart = restart_near(ref) if restart_near is not None else None
-        self.result = fold(self.prior, tr, ref, need, restart=restart)
+        applied = np.asarray(self._applied)[ret] if self.used else None
+        self.result = fold(self.prior, tr, ref, need, applied, restart=restart)
         self.facts["learnt"] = True
         self.facts["trips"] = int(np.max(self.result.trips))
+        self.facts["steps"] = int(np.max(self.result.steps))
         self.facts["restarted_samples"] = int(np.sum(restart)) if restart is not None else 0
         return self.result

@@ -9,7 +9,7 @@ import pytest
 from groundstation.app.mapfile import MapFileError, load_map, save_map
 from groundstation.method import control
 from groundstation.method.dmap import DisturbanceMap
-from groundstation.method.learning import (MAX_TRIPS, MIN_TRIPS, RAMP_S, REFERENCE_TOLERANCE_M, LearningDesign,
+from groundstation.method.learning import (LEARNING_GAIN, MAX_TRIPS, MIN_TRIPS, RAMP_S, REFERENCE_TOLERANCE_M, LearningDesign,
                                            ReturnLearner, ReturnLearning, fold, learning_design, needed_force,
                                            ramp_in, smooth)
 
@@ -133,14 +133,35 @@ def test_the_weight_is_the_repeating_share_of_the_mean():
 def test_nothing_is_fed_before_two_trips_and_the_correction_ramps_in_and_out():
     _, xs = needs(2, 0.1, 0.0)
     one = folded(xs[:1])
-    assert np.all(one.weights() == 0.0) and not np.any(one.correction(TICK)[1])
+    assert np.all(one.weights() == 0.0) and not np.any(one.correction(TICK)[1]) and np.all(one.steps == 0)
     two = folded(xs)
+    assert np.all(two.steps == 1)
     t, f = two.correction(TICK)
     ramp = int(round(RAMP_S / TICK))
-    assert np.allclose(np.linalg.norm(f[0]), np.linalg.norm(xs[0][0]) / ramp)   # a fifth at the first tick
-    assert np.allclose(f[ramp:-ramp], xs[0][ramp:-ramp])
-    assert np.max(np.abs(np.diff(f, axis=0))) < 0.1 / ramp + 0.01   # no jump: a ramp of RAMP_S
+    # the first step: the gain times the two trips' mean (their spread is 0: weight 1)
+    assert np.allclose(f[ramp:-ramp, :2], LEARNING_GAIN * xs[0][ramp:-ramp, :2])
+    assert np.allclose(np.linalg.norm(f[0]), LEARNING_GAIN * np.linalg.norm(xs[0][0]) / ramp)   # a fifth at the first tick
+    assert np.max(np.abs(np.diff(f, axis=0))) < LEARNING_GAIN * 0.1 / ramp + 0.01   # no jump: a ramp of RAMP_S
     assert list(ramp_in(np.array([1, 1, 0, 1, 1, 1, 1, 1], dtype=bool), 2)) == [0.5, 0.5, 0, 0.5, 1, 1, 1, 0.5]
+
+
+@pytest.mark.parametrize("loop_gain", [1.0, 2.0, 3.0])
+def test_on_a_loop_that_answers_a_fed_force_with_k_times_it_the_learnt_force_converges_as_1_minus_gain_k(loop_gain):
+    # a repeating vehicle whose feedback is k (need - fed): the needed force a trip measures is
+    # fed + k (need - fed); the first step takes the gain of the two unlearnt trips' mean (k need),
+    # each later one the gain of what the feedback still did, so what is left of the need after
+    # s steps is (1 - gain k)^s: within the gain-0.5 disc for k < 4
+    need, _ = needs(1, 0.1, 0.0)
+    learnt, fed = None, np.zeros_like(need)
+    for trip in range(6):
+        measured = fed + loop_gain * (need - fed)
+        learnt = fold(learnt, T, [ref_at(t) for t in T], measured, fed if trip >= 2 else None)
+        fed = learnt.correction_ned_n
+        if trip >= 1:
+            steps = trip
+            left = np.abs(need[:, :2] - fed[:, :2]).max()
+            expect = abs(1 - LEARNING_GAIN * loop_gain) ** steps * np.abs(need[:, :2]).max()
+            assert left == pytest.approx(expect, abs=1e-9)
 
 
 def test_the_learner_feeds_a_learnt_return_only_on_the_same_reference():
@@ -224,5 +245,5 @@ def test_map_show_says_what_the_next_trip_would_be_fed(tmp_path):
     out = io.StringIO()
     assert map_show_command(tmp_path / "map.npz", Console(file=out, width=200)) == 0
     line = next(x for x in out.getvalue().splitlines() if x.startswith("learnt return"))
-    assert f"{len(T)} samples over 2.50 s, 2-2 trips" in line and "fed 1.00/1.00/" in line
-    assert "up to 0.100 N" in line   # the profile's amplitude, 0.1 N
+    assert f"{len(T)} samples over 2.50 s" in line and "2-2 trips" in line and "1.00/1.00/0.00" in line
+    assert "1 learning step;" in line and "up to 0.050 N" in line   # the gain 0.5 of the profile's amplitude, 0.1 N
