@@ -491,25 +491,13 @@ class FlightRunner:
         if not lr.wants(tr):
             return
         if tr > lr.duration_s + max(d.lead_s for d in lr.designs):
-            result = lr.finish(self._restarted_near)
+            result = lr.finish()
             if result is not None:
                 self.files.dmap.learning = result
                 self.say(f"return learnt: {lr.facts['trips']} trips folded in")
             return
         m = self.controller.mass_kg
         self.learner.add(tr, [m * (cmd.accel_cmd_ned_m_s2[i] - ref.acc_ned_m_s2[i]) for i in range(3)], learnt)
-
-    def _restarted_near(self, positions) -> np.ndarray | None:
-        """Per position, whether this trip's merge started the record within the map's reach
-        again (the flow there changed: what the earlier returns learnt there is stale)."""
-        if self.trips is None or "trips" not in self.files.dmap.extra:
-            return None
-        fresh = self.files.dmap.extra["trips"] <= 1.0
-        if not fresh.any():
-            return np.zeros(len(positions), dtype=bool)
-        from scipy.spatial import cKDTree
-        d, _ = cKDTree(self.files.dmap.pos_ned_m[fresh]).query(np.asarray(positions, dtype=float))
-        return d <= self.mission.map.max_distance_m
 
     def _take_record_delay(self) -> None:
         """The delay of the estimate that recorded the outbound (a few ms of CPU: taken at the

@@ -9,21 +9,22 @@ learning", J. Robotic Systems 1(2); Bristow, Tharayil and Alleyne 2006, "A surve
 learning control", IEEE Control Systems Magazine 26(3): the update ``u_{j+1} = Q (u_j + L e_j)``
 converges monotonically where ``|Q (1 - L T)| < 1``).
 
-Per return tick, a trip's *needed force* is the learnt correction it flew with plus the position
-loop's feedback force ``m (a_cmd - a_ref)`` taken :func:`learning_lead_s` later, low-passed
+Per return tick, a trip's *needed force* is the learnt force it flew with plus the position
+loop's feedback force ``m (a_cmd - a_ref)`` taken :func:`learning_design`'s lead later, low-passed
 without phase (:func:`smooth`, the Q filter): the force that, fed forward, would have left the
-feedback nothing to do where the closed loop is ``T``. :func:`fold` keeps its mean over trips and
-its spread (Welford's update, at most ``MAX_TRIPS`` trips, as the record's merge does) on the
-return's time, one sample per tick, beside the return's reference position.
+feedback nothing to do where the closed loop ``T`` is 1.
 
 What a trip does not repeat (the vibrating accelerometer's noise through the estimate, the
-turbulence of the moment) is in each trip's needed force too, and fed forward it adds that much
-error. :meth:`ReturnLearning.correction` therefore feeds the mean shrunk per axis by the part of it
-that repeats, as its own statistics say: ``w = R / (R + N / n)`` (the Wiener weight of a mean of n
-noisy copies), with ``N`` the variance over trips per sample and ``R = mean^2 - N / n`` over the
-return (at least 0). With fewer than ``MIN_TRIPS`` trips the spread is unknown and nothing is fed.
-On windback's own vehicle in lockstep the return's error repeats little from seed to seed
-(docs/results.md "Trips on the same route"); on ArduPilot's firmware it repeats to a millimetre.
+turbulence of the moment) is in each trip's feedback too, and fed forward it adds that much
+error. The trips flown without a learnt force therefore measure first how much repeats: their
+needed force's mean and spread per sample (Welford's update, at most ``MAX_TRIPS`` trips, as the
+record's merge does), and from them the repeating share per axis, ``w = R / (R + N / n)`` (the
+Wiener weight of a mean of n noisy copies; :meth:`ReturnLearning.weights`). With fewer than
+``MIN_TRIPS`` such trips nothing is fed. Then :func:`fold` learns the force the next trip feeds:
+first ``gain w mean``, after each later trip ``c + gain w (needed - applied)``, the classic
+update with what the feedback still did, at ``LEARNING_GAIN``. On windback's own vehicle in
+lockstep the return's error repeats little from seed to seed (docs/results.md "Trips on the same
+route"); on ArduPilot's firmware it repeats to a millimetre.
 
 Times are s since the return's first reference sample; forces NED, N. Pure: no I/O, no clock.
 """
@@ -214,7 +215,7 @@ def ramp_in(ok: np.ndarray, ramp_samples: float) -> np.ndarray:
     return np.minimum(np.minimum(left, right) / max(ramp_samples, 1.0), 1.0)
 
 
-def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned_n=None, *, restart=None,
+def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned_n=None, *,
          max_trips: int = MAX_TRIPS, gain: float = LEARNING_GAIN) -> ReturnLearning:
     """This trip's needed force learnt into ``prior`` (None: the first trip), on this trip's
     samples (the prior taken at the nearest of its samples in time; beyond its ends it starts
@@ -224,9 +225,9 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
       counting for at most ``max_trips - 1`` trips, its variance kept).
     - Once the statistics span MIN_TRIPS trips, the correction is the classic update
       ``c + gain w (needed - applied)`` per axis (``w`` :meth:`ReturnLearning.weights`), the
-      first step from the statistics' mean (every trip in it flew none).
-    - ``restart`` (bool per sample): the record's merge started the flow there again, so the
-      statistics and the correction start again from this trip."""
+      first step from the statistics' mean (every trip in it flew none). A need that changes
+      (a changed flow) is followed by the same update: what is left of a change after s steps
+      is ``(1 - gain k)^s`` on a loop answering with k times the fed force."""
     t = np.asarray(t_s, dtype=float)
     x = np.asarray(needed_ned_n, dtype=float)
     m = len(t)
@@ -244,12 +245,6 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
         n = np.where(inside, prior.trips[j], 0.0)
         corr = np.where(inside[:, None], prior.correction_ned_n[j], 0.0)
         steps = np.where(inside, prior.steps[j], 0.0)
-    if restart is not None:
-        r = np.asarray(restart, dtype=bool)
-        n, steps = np.where(r, 0.0, n), np.where(r, 0.0, steps)
-        corr = np.where(r[:, None], 0.0, corr)
-        flew_none = flew_none or not np.any(applied[~r])
-        applied = np.where(r[:, None], 0.0, applied)
     mean = np.where(n[:, None] > 0, mean, 0.0)
     m2 = np.where(n[:, None] > 0, m2, 0.0)
     fresh = steps == 0          # no learnt force there yet: this trip measures how much repeats
@@ -351,10 +346,9 @@ class ReturnLearner:
         self._fb.append(tuple(float(x) for x in feedback_ned_n))
         self._applied.append(tuple(float(x) for x in applied_ned_n) if applied_ned_n is not None else (0.0, 0.0, 0.0))
 
-    def finish(self, restart_near=None) -> ReturnLearning | None:
+    def finish(self) -> ReturnLearning | None:
         """This trip folded into the earlier trips' learnt return (None: the return was not flown
-        to its end, nothing learnt). ``restart_near(positions)``: per position, whether the record
-        says the flow there changed (its merge started the location again)."""
+        to its end, nothing learnt)."""
         t = np.asarray(self._t)
         if len(t) < 2 or t[-1] < self.duration_s - self.tick_s:
             self.facts["not_learnt"] = "the return was not flown to its end"
@@ -363,11 +357,9 @@ class ReturnLearner:
         tr = t[ret]
         ref = np.array([self.reference_at(x) for x in tr], dtype=float)
         need = needed_force(tr, (t, np.asarray(self._fb)), np.asarray(self._applied)[ret], self.designs, self.tick_s)
-        restart = restart_near(ref) if restart_near is not None else None
         applied = np.asarray(self._applied)[ret] if self.used else None
-        self.result = fold(self.prior, tr, ref, need, applied, restart=restart)
+        self.result = fold(self.prior, tr, ref, need, applied)
         self.facts["learnt"] = True
         self.facts["trips"] = int(np.max(self.result.trips))
         self.facts["steps"] = int(np.max(self.result.steps))
-        self.facts["restarted_samples"] = int(np.sum(restart)) if restart is not None else 0
         return self.result

@@ -77,10 +77,10 @@ def needs(trips, repeat, noise, seed=1):
     return base, [base + rng.normal(0.0, noise, base.shape) for _ in range(trips)]
 
 
-def folded(xs, restart=None):
+def folded(xs):
     learnt = None
     for x in xs:
-        learnt = fold(learnt, T, [ref_at(t) for t in T], x, restart=restart)
+        learnt = fold(learnt, T, [ref_at(t) for t in T], x)
     return learnt
 
 
@@ -97,16 +97,6 @@ def test_the_mean_counts_at_most_max_trips_so_a_drift_is_followed():
     learnt = folded(xs)
     assert np.all(learnt.trips == MAX_TRIPS)
     assert learnt.mean_ned_n[0, 0] == pytest.approx(1.0 / MAX_TRIPS)   # the last trip weighs 1/MAX_TRIPS
-
-
-def test_a_restart_starts_those_samples_again_from_this_trip():
-    _, xs = needs(3, 0.1, 0.02)
-    learnt = folded(xs[:2])
-    restart = T > 2.0
-    again = fold(learnt, T, [ref_at(t) for t in T], xs[2], restart=restart)
-    assert np.all(again.trips[restart] == 1) and np.all(again.trips[~restart] == 3)
-    assert np.allclose(again.mean_ned_n[restart], xs[2][restart])
-    assert np.all(again.m2_ned_n2[restart] == 0.0)
 
 
 def test_the_weight_is_the_repeating_share_of_the_mean():
