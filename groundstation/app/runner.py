@@ -52,11 +52,11 @@ from groundstation.method.control import DEFAULT_ACC_LEAD_S, DEFAULT_INNER_LOOP,
 from groundstation.method.dmap import response_smoothing_sigma_m
 from groundstation.method.frames import euler_to_quat
 from groundstation.method.hover import WINDOW_S as HOVER_WINDOW_S, HoverThrustScale
+from groundstation.method.learning import ReturnLearner, learning_design
 from groundstation.method.observer import DisturbanceObserver, ObserverInput
 from groundstation.method.reference import ReferenceSample, RoundTripReference
 from groundstation.method.response import VehicleTiming
 from groundstation.method.velocity import HORIZONTAL, VERTICAL, PositionVelocity, VelocityCheck
-from groundstation.method.learning import ReturnLearner, learning_design
 from groundstation.method.return_modes import MapOptions, ReturnContext, ReturnModeError, ReturnTick, start_return_mode
 
 PRE_FLIGHT_STAGES = ("stream", "offboard", "arm")
@@ -494,7 +494,8 @@ class FlightRunner:
             result = lr.finish()
             if result is not None:
                 self.files.dmap.learning = result
-                self.say(f"return learnt: {lr.facts['trips']} trips folded in")
+                self.say(f"return learnt into the map: {lr.facts['trips']} trips measured without a learnt force, "
+                         f"{lr.facts['steps']} learning steps")
             return
         m = self.controller.mass_kg
         self.learner.add(tr, [m * (cmd.accel_cmd_ned_m_s2[i] - ref.acc_ned_m_s2[i]) for i in range(3)], learnt)
