@@ -24,7 +24,7 @@ Wiener weight of a mean of n noisy copies; :meth:`ReturnLearning.weights`). With
 first ``gain w mean``, after each later trip ``c + gain w (needed - applied)``, the classic
 update with what the feedback still did, at ``LEARNING_GAIN``. On windback's own vehicle in
 lockstep the return's error repeats little from seed to seed (docs/results.md "Trips on the same
-route"); on ArduPilot's firmware it repeats to a millimetre.
+route") and the share measures 0.04-0.7; on ArduPilot's and PX4's firmware 0.92-0.99.
 
 Times are s since the return's first reference sample; forces NED, N. Pure: no I/O, no clock.
 """
