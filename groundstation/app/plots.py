@@ -354,9 +354,15 @@ def plot_topview(table: FlightTable, dmap: MapData | None, path: Path, notes: li
 
 
 def plot_map(dmap: MapData, path: Path) -> Path:
-    """What a map holds: its samples in top view with force arrows, and force against sample time."""
-    fig = _new_figure(figsize=(10.0, 5.0), layout="constrained")
-    ax_top, ax_f = fig.subplots(1, 2, width_ratios=(1.1, 1.0))
+    """What a map holds: its samples in top view with force arrows, force against sample time, and
+    a learnt return's force against return time when it holds one (method.learning)."""
+    lr = dmap.learning if dmap.learning is not None and len(dmap.learning) else None
+    fig = _new_figure(figsize=(15.0 if lr is not None else 10.0, 5.0), layout="constrained")
+    if lr is not None:
+        ax_top, ax_f, ax_l = fig.subplots(1, 3, width_ratios=(1.1, 1.0, 1.0))
+        _plot_learnt_return(ax_l, lr)
+    else:
+        ax_top, ax_f = fig.subplots(1, 2, width_ratios=(1.1, 1.0))
     p, f = dmap.pos_ned_m, dmap.force_ned_n
     if len(dmap):
         fh = np.linalg.norm(f[:, :2], axis=1)
@@ -390,6 +396,23 @@ def plot_map(dmap: MapData, path: Path) -> Path:
         f", {dmap.trips.min():.0f}-{dmap.trips.max():.0f} trips per sample (mean {dmap.trips.mean():.1f})")
     fig.suptitle(f"disturbance map {dmap.path.name}: {len(dmap)} samples{trips}")
     return _save(fig, path)
+
+
+def _plot_learnt_return(ax, lr) -> None:
+    """A learnt return: the force the next trip feeds (solid, ramps included) and the needed
+    force's mean over the trips that measured it (dotted), per axis, against return time."""
+    t, fed = lr.correction(TICK_S)
+    for i, name in enumerate(AXIS_NAMES):
+        line, = ax.plot(t, fed[:, i], lw=1.0, label=f"fed next trip, {name}")
+        ax.plot(lr.t_s, lr.mean_ned_n[:, i], lw=0.8, ls=":", color=line.get_color(),
+                label="needed, mean over trips" if i == 0 else None)
+    w = "/".join(f"{x:.2f}" for x in lr.weights())
+    ax.set_title(f"learnt return: {lr.trips.max():.0f} trips measured, {lr.steps.max():.0f} steps, share {w}",
+                 fontsize=9)
+    ax.set_xlabel("return time (s)")
+    ax.set_ylabel("learnt force (N, NED)")
+    ax.grid(True, lw=0.3)
+    ax.legend(fontsize=8)
 
 
 FIGURES = ("error", "force", "topview")
