@@ -21,8 +21,10 @@ needed force's mean and spread per sample (Welford's update, at most ``MAX_TRIPS
 record's merge does), and from them the repeating share per axis, ``w = R / (R + N / n)`` (the
 Wiener weight of a mean of n noisy copies; :meth:`ReturnLearning.weights`). With fewer than
 ``MIN_TRIPS`` such trips nothing is fed. Then :func:`fold` learns the force the next trip feeds:
-first ``gain w mean``, after each later trip ``c + gain w (needed - applied)``, the classic
-update with what the feedback still did, at ``LEARNING_GAIN``. On windback's own vehicle in
+first ``gain w mean`` at ``LEARNING_GAIN``, after each later trip ``c + g w (needed - applied)``,
+the classic update with what the feedback still did, where ``g = 1 / k`` with ``k`` the loop
+gain that trip measured: how many times the fed force its feedback answered with
+(:func:`loop_gain`, :func:`step_gain`). On windback's own vehicle in
 lockstep the return's error repeats little from seed to seed (docs/results.md "Trips on the same
 route") and the share measures 0.04-0.7; on ArduPilot's and PX4's firmware 0.92-0.99.
 
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ReturnLearning", "ReturnLearner", "LEARNING_ARRAYS", "MAX_TRIPS", "MIN_TRIPS", "REFERENCE_TOLERANCE_M",
-           "RAMP_S", "LEARNING_GAIN", "learning_design", "needed_force", "smooth", "fold", "ramp_in"]
+           "RAMP_S", "LEARNING_GAIN", "STEP_GAIN_RANGE", "learning_design", "loop_gain", "step_gain", "needed_force", "smooth", "fold", "ramp_in"]
 
 MAX_TRIPS = 10
 """The mean counts at most this many trips (as ``method.trips.MAX_TRIPS``): a slowly drifting
@@ -141,6 +143,8 @@ class ReturnLearning:
     trips: np.ndarray
     correction_ned_n: np.ndarray
     steps: np.ndarray
+    loop_gain: np.ndarray | None = None   # per axis, as this trip measured it (not in the file)
+    step_gain: np.ndarray | None = None   # per axis, the gain of the step just taken (not in the file)
 
     def __len__(self) -> int:
         return len(self.t_s)
@@ -189,7 +193,8 @@ RAMP_S = 0.1
 speed-up at the shipped missions' 2 m/s^2 and 2 m/s."""
 
 LEARNING_GAIN = 0.5
-"""The learning gain ``gamma`` of ``c <- c + gamma w (needed - applied)``. With gain 1 the
+"""The first step's learning gain ``gamma`` (``c = gamma w mean``), and a later step's where the
+loop gain could not be measured (:func:`step_gain`). With gain 1 the
 learning contracts where ``T e^{jw lead}`` lies in the disc of centre 1 and radius 1; with 0.5 in
 the disc of centre 2 and radius 2: a closed loop that answers a fed force with up to four times it
 in phase. Measured on ArduPilot's firmware (docs/results.md "Trips on the same route"), its loop
@@ -223,9 +228,10 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
 
     - A trip flown without a learnt force is folded into the statistics (Welford, the prior
       counting for at most ``max_trips - 1`` trips, its variance kept).
-    - Once the statistics span MIN_TRIPS trips, the correction is the classic update
-      ``c + gain w (needed - applied)`` per axis (``w`` :meth:`ReturnLearning.weights`), the
-      first step from the statistics' mean (every trip in it flew none). A need that changes
+    - Once the statistics span MIN_TRIPS trips, the first step is ``gain w mean`` (every trip
+      in the mean flew none; ``w`` :meth:`ReturnLearning.weights`); after each later trip the
+      classic update ``c + g w (needed - applied)`` per axis, ``g`` :func:`step_gain` of the
+      loop gain this trip measured. A need that changes
       (a changed flow) is followed by the same update: what is left of a change after s steps
       is ``(1 - gain k)^s`` on a loop answering with k times the fed force."""
     t = np.asarray(t_s, dtype=float)
@@ -262,14 +268,46 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
         n = n1
     out = ReturnLearning(t.copy(), np.asarray(ref_ned_m, dtype=float).copy(), mean, m2, n, corr, steps)
     w = out.weights()
+    out.loop_gain = None
     if np.any(w > 0.0):
         measured = n >= MIN_TRIPS
         first = measured & (steps == 0)
         later = steps > 0
+        g = np.full(3, gain)
+        if later.any() and not flew_none:
+            out.loop_gain = loop_gain(x[later] - applied[later], mean[later], applied[later])
+            g = step_gain(out.loop_gain, gain)
         out.correction_ned_n = np.where(first[:, None], gain * w * mean,
-                                        np.where(later[:, None], corr + gain * w * (x - applied), corr))
+                                        np.where(later[:, None], corr + g * w * (x - applied), corr))
         out.steps = np.where(first | later, steps + 1.0, steps)
+        out.step_gain = g
     return out
+
+
+def loop_gain(feedback_ned_n, unlearnt_ned_n, applied_ned_n) -> np.ndarray:
+    """Per axis, how many times the fed force the loop answered with: ``k`` of ``feedback -
+    unlearnt = -k applied`` by least squares, where ``unlearnt`` is what the feedback did on the
+    trips flown without a learnt force (the statistics' mean). NaN where nothing was fed."""
+    du = np.asarray(feedback_ned_n, dtype=float) - np.asarray(unlearnt_ned_n, dtype=float)
+    a = np.asarray(applied_ned_n, dtype=float)
+    aa = np.sum(a * a, axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(aa > 0.0, -np.sum(du * a, axis=0) / aa, np.nan)
+
+
+STEP_GAIN_RANGE = (0.25, 1.0)
+"""The later steps' gain ``1 / k`` (k the loop gain this trip measured), kept within this range:
+never above 1, since a k measured low would otherwise overshoot, and never below a quarter."""
+
+
+def step_gain(k: np.ndarray, default: float = LEARNING_GAIN) -> np.ndarray:
+    """The gain of a later step per axis: ``1 / k`` (a loop answering with k times the fed force is
+    then left ``|1 - k_true / k|`` of what repeats, none where k is right), within
+    ``STEP_GAIN_RANGE``; ``default`` where k is not a positive number."""
+    k = np.asarray(k, dtype=float)
+    lo, hi = STEP_GAIN_RANGE
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(np.isfinite(k) & (k > 0.0), np.clip(1.0 / k, lo, hi), default)
 
 
 class ReturnLearner:
@@ -362,4 +400,7 @@ class ReturnLearner:
         self.facts["learnt"] = True
         self.facts["trips"] = int(np.max(self.result.trips))
         self.facts["steps"] = int(np.max(self.result.steps))
+        lg, sg = self.result.loop_gain, self.result.step_gain
+        self.facts["loop_gain"] = [float(x) if np.isfinite(x) else None for x in lg] if lg is not None else None
+        self.facts["step_gain"] = [float(x) for x in sg] if sg is not None else None
         return self.result

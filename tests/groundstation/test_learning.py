@@ -9,7 +9,7 @@ import pytest
 from groundstation.app.mapfile import MapFileError, load_map, save_map
 from groundstation.method import control
 from groundstation.method.dmap import DisturbanceMap
-from groundstation.method.learning import (LEARNING_GAIN, MAX_TRIPS, MIN_TRIPS, RAMP_S, REFERENCE_TOLERANCE_M, LearningDesign,
+from groundstation.method.learning import (LEARNING_GAIN, MAX_TRIPS, MIN_TRIPS, RAMP_S, STEP_GAIN_RANGE, REFERENCE_TOLERANCE_M, LearningDesign,
                                            ReturnLearner, ReturnLearning, fold, learning_design, needed_force,
                                            ramp_in, smooth)
 
@@ -135,22 +135,26 @@ def test_nothing_is_fed_before_two_trips_and_the_correction_ramps_in_and_out():
     assert list(ramp_in(np.array([1, 1, 0, 1, 1, 1, 1, 1], dtype=bool), 2)) == [0.5, 0.5, 0, 0.5, 1, 1, 1, 0.5]
 
 
-@pytest.mark.parametrize("loop_gain", [1.0, 2.0, 3.0])
-def test_on_a_loop_that_answers_a_fed_force_with_k_times_it_the_learnt_force_converges_as_1_minus_gain_k(loop_gain):
+@pytest.mark.parametrize("k", [0.5, 1.0, 2.0, 3.0, 5.0])
+def test_on_a_loop_that_answers_a_fed_force_with_k_times_it_the_learning_measures_k_and_steps_by_1_over_k(k):
     # a repeating vehicle whose feedback is k (need - fed): the needed force a trip measures is
-    # fed + k (need - fed); the first step takes the gain of the two unlearnt trips' mean (k need),
-    # each later one the gain of what the feedback still did, so what is left of the need after
-    # s steps is (1 - gain k)^s: within the gain-0.5 disc for k < 4
+    # fed + k (need - fed). The first step takes LEARNING_GAIN of the two unlearnt trips' mean
+    # (k need), leaving |1 - gain k|; each later one measures k from what the feedback did against
+    # the unlearnt trips and steps by 1/k within STEP_GAIN_RANGE, leaving |1 - k g| each time
     need, _ = needs(1, 0.1, 0.0)
     learnt, fed = None, np.zeros_like(need)
+    lo, hi = STEP_GAIN_RANGE
+    g = min(max(1.0 / k, lo), hi)
     for trip in range(6):
-        measured = fed + loop_gain * (need - fed)
+        measured = fed + k * (need - fed)
         learnt = fold(learnt, T, [ref_at(t) for t in T], measured, fed if trip >= 2 else None)
         fed = learnt.correction_ned_n
+        if trip >= 2:
+            assert learnt.loop_gain[:2] == pytest.approx([k, k])
+            assert learnt.step_gain[:2] == pytest.approx([g, g])
         if trip >= 1:
-            steps = trip
             left = np.abs(need[:, :2] - fed[:, :2]).max()
-            expect = abs(1 - LEARNING_GAIN * loop_gain) ** steps * np.abs(need[:, :2]).max()
+            expect = abs(1 - LEARNING_GAIN * k) * abs(1 - k * g) ** (trip - 1) * np.abs(need[:, :2]).max()
             assert left == pytest.approx(expect, abs=1e-9)
 
 
