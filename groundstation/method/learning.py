@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["ReturnLearning", "ReturnLearner", "LEARNING_ARRAYS", "MAX_TRIPS", "MIN_TRIPS", "REFERENCE_TOLERANCE_M",
-           "RAMP_S", "LEARNING_GAIN", "STEP_GAIN_RANGE", "learning_design", "loop_gain", "step_gain", "needed_force", "smooth", "fold", "ramp_in"]
+           "RAMP_S", "LEARNING_GAIN", "STEP_GAIN_RANGE", "RELEASE", "learning_design", "loop_gain", "step_gain", "needed_force", "smooth", "fold", "ramp_in"]
 
 MAX_TRIPS = 10
 """The mean counts at most this many trips (as ``method.trips.MAX_TRIPS``): a slowly drifting
@@ -274,11 +274,17 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
         first = measured & (steps == 0)
         later = steps > 0
         g = np.full(3, gain)
+        keep = np.ones(3)
         if later.any() and not flew_none:
             out.loop_gain = loop_gain(x[later] - applied[later], mean[later], applied[later])
             g = step_gain(out.loop_gain, gain)
+            # an axis whose feedback did not answer the fed force (k <= 0): the update there would
+            # add up what the trips do not repeat without bound, so it lets go of it instead
+            against = np.isfinite(out.loop_gain) & (out.loop_gain <= 0.0)
+            g = np.where(against, 0.0, g)
+            keep = np.where(against, RELEASE, 1.0)
         out.correction_ned_n = np.where(first[:, None], gain * w * mean,
-                                        np.where(later[:, None], corr + g * w * (x - applied), corr))
+                                        np.where(later[:, None], keep * corr + g * w * (x - applied), corr))
         out.steps = np.where(first | later, steps + 1.0, steps)
         out.step_gain = g
     return out
@@ -298,6 +304,14 @@ def loop_gain(feedback_ned_n, unlearnt_ned_n, applied_ned_n) -> np.ndarray:
 STEP_GAIN_RANGE = (0.25, 1.0)
 """The later steps' gain ``1 / k`` (k the loop gain this trip measured), kept within this range:
 never above 1, since a k measured low would otherwise overshoot, and never below a quarter."""
+
+
+RELEASE = 0.5
+"""Where a trip's feedback did not answer the fed force (loop gain <= 0: the learning cannot tell
+what that axis does with it), the learnt force there is multiplied by this and not stepped: let
+go of geometrically, not added to. Measured on PX4's firmware, whose vertical axis answered the
+learnt force with -1.05 to -0.11 times it while the learnt vertical force grew from 0.23 to 0.46
+N rms over three trips."""
 
 
 def step_gain(k: np.ndarray, default: float = LEARNING_GAIN) -> np.ndarray:

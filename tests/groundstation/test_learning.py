@@ -9,7 +9,7 @@ import pytest
 from groundstation.app.mapfile import MapFileError, load_map, save_map
 from groundstation.method import control
 from groundstation.method.dmap import DisturbanceMap
-from groundstation.method.learning import (LEARNING_GAIN, MAX_TRIPS, MIN_TRIPS, RAMP_S, STEP_GAIN_RANGE, REFERENCE_TOLERANCE_M, LearningDesign,
+from groundstation.method.learning import (LEARNING_GAIN, MAX_TRIPS, MIN_TRIPS, RAMP_S, RELEASE, STEP_GAIN_RANGE, REFERENCE_TOLERANCE_M, LearningDesign,
                                            ReturnLearner, ReturnLearning, fold, learning_design, needed_force,
                                            ramp_in, smooth)
 
@@ -156,6 +156,21 @@ def test_on_a_loop_that_answers_a_fed_force_with_k_times_it_the_learning_measure
             left = np.abs(need[:, :2] - fed[:, :2]).max()
             expect = abs(1 - LEARNING_GAIN * k) * abs(1 - k * g) ** (trip - 1) * np.abs(need[:, :2]).max()
             assert left == pytest.approx(expect, abs=1e-9)
+
+
+def test_an_axis_whose_feedback_does_not_answer_the_fed_force_lets_go_of_it():
+    # k = -1: what the feedback does moves with the fed force instead of against it; stepping
+    # would add it up trip after trip, so the learnt force there halves each trip instead
+    need, _ = needs(1, 0.1, 0.0)
+    learnt, fed = None, np.zeros_like(need)
+    for trip in range(5):
+        measured = fed + (-1.0) * (need - fed)
+        learnt = fold(learnt, T, [ref_at(t) for t in T], measured, fed if trip >= 2 else None)
+        if trip >= 2:
+            assert np.all(learnt.loop_gain[:2] < 0) and np.all(learnt.step_gain[:2] == 0.0)
+            assert np.allclose(learnt.correction_ned_n, RELEASE * fed)
+        fed = learnt.correction_ned_n
+    assert np.abs(fed).max() == pytest.approx(LEARNING_GAIN * 0.1 * RELEASE ** 3)
 
 
 def test_the_learner_feeds_a_learnt_return_only_on_the_same_reference():
