@@ -121,11 +121,7 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
         raise MapFileError(path, problem)
     n = len(data["t_s"])
     for k, v in extra.items():
-        w = TRIP_ARRAYS[k]
-        if not np.issubdtype(v.dtype, np.number) or v.shape != ((n, w) if w else (n,)) \
-                or not np.isfinite(v.astype(float)).all():
-            raise MapFileError(path, f"array {k} must be {n} finite numbers{f' x {w}' if w else ''}, got shape "
-                                     f"{v.shape}")
+        _check_array(path, k, v, n, TRIP_ARRAYS[k])
     learning = _learning(path, learnt)
     meta: dict = {}
     if meta_raw is not None:
@@ -141,6 +137,14 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
     return dmap
 
 
+def _check_array(path: str, name: str, v: np.ndarray, n: int, width: int, of: str = "") -> None:
+    """``v`` is ``n`` finite numbers (``n x width`` where ``width`` > 0), else MapFileError naming it."""
+    if not np.issubdtype(v.dtype, np.number) or v.shape != ((n, width) if width else (n,)) \
+            or not np.isfinite(v.astype(float)).all():
+        raise MapFileError(path, f"array {name} must be {max(n, 0)} finite numbers{f' x {width}' if width else ''}"
+                                 f"{of}, got shape {v.shape}")
+
+
 def _learning(path: str, arrays: dict) -> ReturnLearning | None:
     """The learnt return of a map file (None: it has none), its arrays checked."""
     if not arrays:
@@ -151,11 +155,7 @@ def _learning(path: str, arrays: dict) -> ReturnLearning | None:
                                  f"missing {', '.join(missing)}")
     m = len(arrays["return_t_s"]) if arrays["return_t_s"].ndim == 1 else -1
     for k, w in LEARNING_ARRAYS.items():
-        v = arrays[k]
-        if not np.issubdtype(v.dtype, np.number) or v.shape != ((m, w) if w else (m,)) \
-                or not np.isfinite(v.astype(float)).all():
-            raise MapFileError(path, f"array {k} must be {max(m, 0)} finite numbers{f' x {w}' if w else ''} "
-                                     f"(the length of return_t_s), got shape {v.shape}")
+        _check_array(path, k, arrays[k], m, w, " (the length of return_t_s)")
     t = arrays["return_t_s"].astype(float)
     if m > 1 and not (np.diff(t) > 0).all():
         raise MapFileError(path, "array return_t_s must increase")

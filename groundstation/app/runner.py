@@ -490,7 +490,7 @@ class FlightRunner:
         lr = self.learner
         if not lr.wants(tr):
             return
-        if tr > lr.duration_s + max(d.lead_s for d in lr.designs):
+        if tr > lr.end_s:
             result = lr.finish()
             if result is not None:
                 self.files.dmap.learning = result

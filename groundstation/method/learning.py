@@ -243,9 +243,7 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
         mean, m2, n = np.zeros((m, 3)), np.zeros((m, 3)), np.zeros(m)
         corr, steps = np.zeros((m, 3)), np.zeros(m)
     else:
-        j = np.clip(np.searchsorted(prior.t_s, t), 1, len(prior.t_s) - 1) if len(prior) > 1 else np.zeros(m, int)
-        if len(prior) > 1:
-            j = np.where(np.abs(prior.t_s[j - 1] - t) <= np.abs(prior.t_s[j] - t), j - 1, j)
+        j = np.abs(prior.t_s[None, :] - t[:, None]).argmin(axis=1)   # the nearest prior sample in time
         inside = (t >= prior.t_s[0] - 1e-9) & (t <= prior.t_s[-1] + 1e-9)
         mean, m2 = prior.mean_ned_n[j].copy(), prior.m2_ned_n2[j].copy()
         n = np.where(inside, prior.trips[j], 0.0)
@@ -254,8 +252,8 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
     mean = np.where(n[:, None] > 0, mean, 0.0)
     m2 = np.where(n[:, None] > 0, m2, 0.0)
     fresh = steps == 0          # no learnt force there yet: this trip measures how much repeats
-    if flew_none or fresh.any():
-        upd = fresh if not flew_none else np.ones(m, dtype=bool)
+    upd = np.ones(m, dtype=bool) if flew_none else fresh
+    if upd.any():
         cap = float(max_trips - 1)
         over = upd & (n > cap)
         if over.any():
@@ -268,7 +266,6 @@ def fold(prior: ReturnLearning | None, t_s, ref_ned_m, needed_ned_n, applied_ned
         n = n1
     out = ReturnLearning(t.copy(), np.asarray(ref_ned_m, dtype=float).copy(), mean, m2, n, corr, steps)
     w = out.weights()
-    out.loop_gain = None
     if np.any(w > 0.0):
         measured = n >= MIN_TRIPS
         first = measured & (steps == 0)
@@ -339,6 +336,7 @@ class ReturnLearner:
         self.reference_at = reference_at
         self.duration_s = float(duration_s)
         self.tick_s = float(tick_s)
+        self.end_s = self.duration_s + max(d.lead_s for d in self.designs)   # the feedback needed up to here
         self._t: list[float] = []
         self._fb: list[tuple[float, float, float]] = []
         self._applied: list[tuple[float, float, float]] = []
@@ -390,7 +388,7 @@ class ReturnLearner:
 
     def wants(self, t_s: float) -> bool:
         """Whether the feedback at return time ``t_s`` is still needed (the return and one lead after)."""
-        return self.result is None and t_s <= self.duration_s + max(d.lead_s for d in self.designs) + self.tick_s
+        return self.result is None and t_s <= self.end_s + self.tick_s
 
     def add(self, t_s: float, feedback_ned_n, applied_ned_n) -> None:
         """The position loop's feedback force at return time ``t_s`` and the learnt force flown with it, N."""
