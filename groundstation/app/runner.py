@@ -381,6 +381,8 @@ class FlightRunner:
                 ref = self.reference.sample(t, self.timing.leads.acc_lead_s, c.vertical_acc_lead_s)
             if ref.phase in ("outbound", "return"):
                 self._set_feedback_lead()
+            if ref.phase == "land":
+                self._end_return()
             if ref.phase == "return" and self.estimate.observer is not None:
                 obs = self.estimate.observer
                 self.accel_noise = (tuple(float(x) for x in obs.measured_noise_m_s2), obs.noise_floor_m_s2)
@@ -666,6 +668,16 @@ class FlightRunner:
             out[f"{prefix}_source"] = check.source()
         return out
 
+    def _end_return(self) -> None:
+        """The return has flown its last tick: how closely the vehicle's thrust direction
+        followed the lag fitted for it (method.response.ResponseResidual)."""
+        self.timing.end_return()
+        res = self.timing.return_residual()
+        if res is not None:
+            weight_n = self.mission.vehicle.mass_kg * estimation.GRAVITY_M_S2
+            self.say(f"return: the thrust direction followed the fitted response with R^2 {res.r2[0]:.2f}/{res.r2[1]:.2f}, "
+                     f"departing by {weight_n * res.rms[0]:.3f}/{weight_n * res.rms[1]:.3f} N rms (N/E, at hover thrust)")
+
     def facts(self) -> rundir.FlightFacts:
         """The figures report.json takes from the flight."""
         t = self.times
@@ -674,7 +686,9 @@ class FlightRunner:
                                   vehicle_time_s=t.vehicle_time_s, wall_time_s=t.wall_time_s,
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
-                                  response_lag=dict(self.timing.as_dict(), **self._velocity_facts(),
+                                  response_lag=dict(self.timing.as_dict(self.mission.vehicle.mass_kg
+                                                                        * estimation.GRAVITY_M_S2),
+                                                    **self._velocity_facts(),
                                                     lag_compensation=self.timing.leads.lag_compensation(
                                                         self.mission.map.lag_compensation)),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),

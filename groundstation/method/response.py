@@ -124,6 +124,10 @@ class ResponseLagEstimator:
         self._meas.append((float(measured_dir_ned[0]), float(measured_dir_ned[1])))
         self._cmd.append((float(commanded_dir_ned[0]), float(commanded_dir_ned[1])))
 
+    def residual(self, fit: LagFit, start: int, stop: int | None = None) -> ResponseResidual | None:
+        """:func:`response_residual` over ticks ``start .. stop`` of those collected so far."""
+        return response_residual(fit, np.asarray(self._cmd), np.asarray(self._meas), slice(start, stop), self.tick_s)
+
     def fit(self) -> LagFit | None:
         """The best delay, or None with too few ticks, too little excitation, or a fit that
         explains less than :data:`MIN_FIT` of the response."""
@@ -163,6 +167,50 @@ class ResponseLagEstimator:
         if lag_s > MAX_LAG_S:
             return None
         return LagFit(float(lag_s), float(r2), n, float(tau_s))
+
+
+@dataclass(frozen=True)
+class ResponseResidual:
+    """How far the measured thrust direction departed from what the fitted model makes of the
+    commands, over a window of ticks, per horizontal axis (north, east): the share of the
+    measured direction's variance the model explains ``r2`` and the rms of what it does not
+    ``rms`` (dimensionless: a unit vector's component; times the thrust it is a force)."""
+
+    ticks: int
+    r2: tuple[float, float]
+    rms: tuple[float, float]
+
+
+def model_response(fit: LagFit, commands: np.ndarray, tick_s: float, start: np.ndarray | None = None) -> np.ndarray:
+    """The fitted loop ``y[k+1] = y[k] + a (u[k-d] - y[k])`` run on ``commands`` (ticks along
+    axis 0), from ``start`` (default the first command) with the commands before the first held
+    at it: the response the model expects, on the fit's own ``d`` and ``a``."""
+    u = np.asarray(commands, dtype=float)
+    dead = max(0, int(round((fit.lag_s - fit.tau_s) / tick_s - 0.5)))
+    a = 1.0 - math.exp(-tick_s / fit.tau_s)
+    y = np.empty_like(u)
+    y[0] = u[0] if start is None else start
+    for k in range(len(u) - 1):
+        y[k + 1] = y[k] + a * (u[max(k - dead, 0)] - y[k])
+    return y
+
+
+def response_residual(fit: LagFit, commands: np.ndarray, measured: np.ndarray, window: slice,
+                      tick_s: float) -> ResponseResidual | None:
+    """The measured response against the model's over ``window`` (the model run from the first
+    tick, so the window starts in its own state); each series' mean over the window is removed
+    (an attitude offset is not a departure). None for a window of fewer than 10 ticks."""
+    u = np.asarray(commands, dtype=float)
+    y = np.asarray(measured, dtype=float)
+    model = model_response(fit, u, tick_s, y[0])[window]
+    y = y[window]
+    if len(y) < 10:
+        return None
+    e = (y - y.mean(axis=0)) - (model - model.mean(axis=0))
+    var = np.mean((y - y.mean(axis=0)) ** 2, axis=0)
+    rms = np.sqrt(np.mean(e * e, axis=0))
+    r2 = [float(1.0 - rms[i] ** 2 / var[i]) if var[i] > 0.0 else float("nan") for i in range(2)]
+    return ResponseResidual(len(y), (r2[0], r2[1]), (float(rms[0]), float(rms[1])))
 
 
 def horizontal_thrust_dir(q_wxyz: Sequence[float]) -> tuple[float, float]:
@@ -342,6 +390,7 @@ class VehicleTiming:
         self.leads = LeadSchedule(tick_s, default_lag_s, acc_lead_s, lookahead_s, feedback_lead)
         self.uplink = UplinkDelay(int(round(tick_s * 1000.0)))
         self._uplink_at_return: tuple[float | None, int] = (None, 0)
+        self._return_ticks: list[int | None] = [None, None]  # the estimator's samples: first of the return, first after it
 
     def start_outbound(self) -> bool:
         """Fit the lag on the take-off for the outbound; True when the identified lag is adopted."""
@@ -350,13 +399,33 @@ class VehicleTiming:
     def start_return(self) -> bool:
         """Refit the lag for the return; True when the identified lag is adopted."""
         self._uplink_at_return = (self.uplink.delay_ms, self.uplink.extra_ticks)
+        self._return_ticks[0] = len(self.leads.estimator)
         return self.leads.refit() is not None and self.leads.adopted
 
-    def as_dict(self) -> dict:
-        """For report.json's ``response_lag``."""
+    def end_return(self) -> None:
+        """The return's last tick has been added."""
+        if self._return_ticks[0] is not None and self._return_ticks[1] is None:
+            self._return_ticks[1] = len(self.leads.estimator)
+
+    def return_residual(self) -> ResponseResidual | None:
+        """How far the vehicle's thrust direction departed on the return (until now, if it has
+        not ended) from what the lag fitted for it makes of the commands; None before the
+        return or without a fit."""
+        start, stop = self._return_ticks
+        if start is None or self.leads.fit is None:
+            return None
+        return self.leads.estimator.residual(self.leads.fit, start, stop)
+
+    def as_dict(self, weight_n: float | None = None) -> dict:
+        """For report.json's ``response_lag``; ``weight_n`` (the vehicle's weight, N) turns the
+        return's departure from the model into a force, as the hover thrust would produce it."""
+        res = self.return_residual()
+        ret = None if res is None else {
+            "ticks": res.ticks, "r2_ne": list(res.r2), "residual_ne": list(res.rms),
+            "residual_force_ne_n": None if weight_n is None else [weight_n * x for x in res.rms]}
         return dict(self.leads.as_dict(), setpoint_echo_delay_ms=self._uplink_at_return[0],
-                    thrust_model_delay_ticks=self._uplink_at_return[1])
+                    thrust_model_delay_ticks=self._uplink_at_return[1], return_response=ret)
 
 
-__all__ = ["ResponseLagEstimator", "LagFit", "LeadSchedule", "UplinkDelay", "VehicleTiming", "horizontal_thrust_dir",
+__all__ = ["ResponseLagEstimator", "LagFit", "ResponseResidual", "model_response", "response_residual", "LeadSchedule", "UplinkDelay", "VehicleTiming", "horizontal_thrust_dir",
            "FIT_CUTOFF_HZ", "MAX_LAG_S", "MIN_SAMPLES"]

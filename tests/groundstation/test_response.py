@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.method.response import LeadSchedule, ResponseLagEstimator, horizontal_thrust_dir
+from groundstation.method.response import (LagFit, LeadSchedule, ResponseLagEstimator, VehicleTiming, horizontal_thrust_dir,
+                                          model_response, response_residual)
 
 TICK_S = 0.02
 
@@ -191,3 +192,59 @@ def test_auto_lag_compensation_inverts_only_an_adopted_lag_the_mission_left_to_t
     design.estimator = simulate(0.05, 0.05)
     design.refit()
     assert not design.adopted and design.lag_compensation("auto") == "shift"
+
+
+def test_the_model_reproduces_the_discrete_loop_it_was_fitted_as():
+    # y[k+1] = y[k] + a (u[k-d] - y[k]) with d = 3 ticks, tau = 0.12 s: the model run on the
+    # same commands gives the same response, so nothing departs from it
+    tau, dead = 0.12, 3
+    fit = LagFit(lag_s=TICK_S * (dead + 0.5) + tau, r2=1.0, samples=500, tau_s=tau)
+    a = 1.0 - math.exp(-TICK_S / tau)
+    rng = np.random.default_rng(3)
+    u = np.cumsum(rng.normal(0.0, 0.01, (500, 2)), axis=0)
+    y = np.zeros_like(u)
+    y[0] = u[0]
+    for k in range(499):
+        y[k + 1] = y[k] + a * (u[max(k - dead, 0)] - y[k])
+    np.testing.assert_allclose(model_response(fit, u, TICK_S, y[0]), y, atol=1e-15)
+    res = response_residual(fit, u, y, slice(200, 400), TICK_S)
+    assert res.ticks == 200 and res.rms == (0.0, 0.0) and res.r2 == (1.0, 1.0)
+
+
+def test_a_departure_the_commands_do_not_explain_is_measured_per_axis():
+    # a vehicle that follows the first-order loop exactly, plus a 1.25 Hz swing of 0.01 on the
+    # north axis only over the window (what a disturbance the command did not ask for does):
+    # the window's residual is that swing's rms, 0.01 / sqrt(2), and east stays exact
+    est = simulate(0.15, 0.04)
+    fit = est.fit()
+    u, y = np.asarray(est._cmd), np.asarray(est._meas)
+    clean = model_response(fit, u, TICK_S, y[0])
+    swing = np.zeros_like(y)
+    t = np.arange(len(y)) * TICK_S
+    swing[600:800, 0] = 0.01 * np.sin(2.0 * np.pi * 1.25 * t[600:800])  # 200 ticks: five periods
+    res = response_residual(fit, u, clean + swing, slice(600, 800), TICK_S)
+    assert res.rms[0] == pytest.approx(0.01 / math.sqrt(2.0), rel=1e-6)
+    assert res.rms[1] == pytest.approx(0.0, abs=1e-15)
+    var_n = float(np.var(clean[600:800, 0] + swing[600:800, 0]))
+    assert res.r2[0] == pytest.approx(1.0 - 0.5e-4 / var_n, rel=1e-6)
+
+
+def test_the_returns_departure_is_reported_from_its_first_to_its_last_tick_as_a_force():
+    timing = VehicleTiming(TICK_S, 0.11)
+    assert timing.as_dict(10.0)["return_response"] is None  # no return yet
+    est = simulate(0.15, 0.04)
+    for c, m in zip(est._cmd[:600], est._meas[:600]):
+        timing.leads.estimator.add(c, m)
+    timing.start_return()
+    for c, m in zip(est._cmd[600:800], est._meas[600:800]):
+        timing.leads.estimator.add(c, m)
+    timing.end_return()
+    for c, m in zip(est._cmd[800:], est._meas[800:]):   # the landing: not the return's
+        timing.leads.estimator.add(c, m)
+    expected = response_residual(timing.leads.fit, np.asarray(est._cmd), np.asarray(est._meas), slice(600, 800), TICK_S)
+    ret = timing.as_dict(10.0)["return_response"]
+    assert ret["ticks"] == 200
+    assert ret["residual_ne"] == list(expected.rms)
+    assert ret["residual_force_ne_n"] == [10.0 * x for x in expected.rms]
+    # the simulated vehicle is the model's kind, so it departs by little (the fit's error alone)
+    assert max(ret["residual_ne"]) < 0.02 * float(np.std(np.asarray(est._meas)[600:800]))

@@ -115,6 +115,22 @@ def test_the_design_vehicle_keeps_the_design_leads(jet_map):
     assert lag["feedback_lead_tau_s"] is None and lag["lag_compensation"] == "shift"
 
 
+def test_the_design_vehicle_follows_its_fitted_response_on_the_return(jet_map):
+    """Every return tick is compared with the fitted first-order loop behind a dead time; windback's
+    own vehicle is that structure (docs/control.md "The vehicle's inner loop"), so what it does
+    beyond its commands is its onboard estimate's noise: a few mN at hover thrust, against the
+    0.1-0.3 N the jet pushes it with (the firmwares depart by up to 0.2 N, docs/results.md)."""
+    proc, out = jet_map
+    r = report(out)
+    ret = r["response_lag"]["return_response"]
+    assert ret["ticks"] == r["legs"]["return"]["samples"]
+    assert min(ret["r2_ne"]) > 0.9, ret
+    assert max(ret["residual_force_ne_n"]) < 0.01, ret
+    weight_n = 0.154 * 9.81
+    assert ret["residual_force_ne_n"] == pytest.approx([weight_n * x for x in ret["residual_ne"]], rel=1e-12)
+    assert "the thrust direction followed the fitted response" in proc.stdout
+
+
 def test_report_return_rmse_equals_the_log(jet_map):
     _, out = jet_map
     rs = rows(out)
