@@ -109,6 +109,9 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None, sh
         where = f" on world {report['world']}, seed {report.get('seed')}" if report.get("world") else ""
         console.print(f"time: {vt:.2f} s of vehicle time in {wt:.2f} s of wall time ({vt / wt:.1f}x real time)"
                       f"{where}", highlight=False, markup=False, soft_wrap=True)
+    response = _response_line(report.get("response_lag"))
+    if response:
+        console.print(response, highlight=False, markup=False, soft_wrap=True)
     warnings = report.get("warnings")
     if isinstance(warnings, list) and show_warnings:
         for w in warnings:
@@ -122,6 +125,32 @@ def print_summary(run_dir: str | os.PathLike, console: Console | None = None, sh
     console.print("files:", style="bold")
     for path in run_files(run_dir):
         console.print(f"  {path}  ({_size(path.stat().st_size)})", highlight=False, markup=False, soft_wrap=True)
+
+
+def _numbers(x, n: int) -> list[float] | None:
+    """``x`` as ``n`` finite numbers, or None (a report of another version, or damaged)."""
+    if not isinstance(x, list) or len(x) != n or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in x):
+        return None
+    return [float(v) for v in x]
+
+
+def _response_line(lag) -> str | None:
+    """The vehicle's response as report.json's ``response_lag`` gives it: the lag identified in
+    flight and how far the thrust direction departed on the return from what it makes of the
+    commands (method.response); None where the report has neither."""
+    if not isinstance(lag, dict):
+        return None
+    parts = []
+    ident = lag.get("identified_lag_s")
+    if isinstance(ident, (int, float)) and math.isfinite(ident):
+        parts.append(f"response lag {ident:.3f} s identified in flight")
+    ret = lag.get("return_response")
+    if isinstance(ret, dict):
+        force, r2 = _numbers(ret.get("residual_force_ne_n"), 2), _numbers(ret.get("r2_ne"), 2)
+        if force is not None and r2 is not None:
+            parts.append(f"on the return its thrust direction departed from that response by {force[0]:.3f}/{force[1]:.3f} N "
+                         f"rms (N/E at hover thrust; R^2 {r2[0]:.2f}/{r2[1]:.2f})")
+    return "vehicle: " + "; ".join(parts) if parts else None
 
 
 def _error(command: str, exc: Exception) -> int:

@@ -55,6 +55,25 @@ def test_summary_shows_optional_report_keys(tmp_path):
     out = buf.getvalue()
     assert "40.00 s of vehicle time in 8.00 s of wall time (5.0x real time) on world jet, seed 1" in out
     assert "warning: map.npz not written: disk full" in out
+    assert "vehicle:" not in out   # no response_lag in the report
+
+
+def test_summary_shows_the_vehicles_response_and_skips_what_it_cannot_read(tmp_path):
+    run = make_run(tmp_path / "run")
+    data = runlog.read_report(run / "report.json")
+    data["response_lag"] = {"identified_lag_s": 0.2191, "return_response": {
+        "ticks": 225, "r2_ne": [0.905, 0.982], "residual_ne": [0.0145, 0.0121], "residual_force_ne_n": [0.2183, 0.1822]}}
+    write_json_atomic(run / "report.json", data)
+    console, buf = _console()
+    report.print_summary(run, console)
+    assert ("vehicle: response lag 0.219 s identified in flight; on the return its thrust direction departed from "
+            "that response by 0.218/0.182 N rms (N/E at hover thrust; R^2 0.91/0.98)") in buf.getvalue()
+    for damaged in ({"identified_lag_s": None, "return_response": None}, {"return_response": {"r2_ne": "x"}}, "x"):
+        data["response_lag"] = damaged
+        write_json_atomic(run / "report.json", data)
+        console, buf = _console()
+        report.print_summary(run, console)
+        assert "vehicle:" not in buf.getvalue()
 
 
 def test_report_command_rebuilds_plots(tmp_path):
