@@ -29,6 +29,7 @@ from groundstation.link.connection import Connection, LinkError, PymavlinkTransp
 from groundstation.link.profiles import get_profile
 from groundstation.link.session import NoLinkError, Session
 from groundstation.link.telemetry import Telemetry
+from groundstation.method import dmap
 
 HEARTBEAT_TIMEOUT_S = 10.0
 """Wall seconds to wait for the vehicle's first HEARTBEAT before giving up (exit 3)."""
@@ -228,6 +229,7 @@ def _fly(mission: Mission, options: FlyOptions, workers: plot_workers.PlotWorker
 
     try:
         transport, url, sitl = _open_link(mission, options, key_file, say)
+        kdtree_import = dmap.prefetch_kdtree()  # while the vehicle answers (a SITL child starts)
         connection = Connection(transport, tlog_path=run_dir / rundir.TLOG_FILE, signing_key=signing_key)
         session = Session(connection)
         truth = getattr(sitl, "truth_transport", None)
@@ -250,6 +252,7 @@ def _fly(mission: Mission, options: FlyOptions, workers: plot_workers.PlotWorker
         if workers is not None:
             _start_workers(workers, say)
         display.start()
+        kdtree_import.join()
         runner.run()
     except preflight.NotReadyError as exc:  # exit 3 at the command line; the run directory says why
         if display is not None:

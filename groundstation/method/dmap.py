@@ -18,15 +18,17 @@ No I/O: the file map.npz (its arrays are :data:`MAP_ARRAYS`) is written and read
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from groundstation.method.control import DEFAULT_INNER_LOOP
 
 __all__ = [
+    "kdtree",
+    "prefetch_kdtree",
     "MapQueryError",
     "MAP_ARRAYS",
     "check_arrays",
@@ -95,6 +97,26 @@ def response_smoothing_sigma_m(speed_m_s: float, lag_s: float) -> float:
     return math.sqrt(math.log(2.0)) * speed_m_s * lag_s
 
 
+def kdtree(points: np.ndarray):
+    """A ``scipy.spatial.cKDTree`` of ``points``. scipy.spatial is imported on the first call, not
+    with this module: it is the largest part of the ground station's start-up (0.2-0.4 s), and a
+    flight that starts the import early (:func:`prefetch_kdtree`) does it while it waits for the
+    vehicle."""
+    from scipy.spatial import cKDTree
+    return cKDTree(points)
+
+
+def prefetch_kdtree() -> threading.Thread:
+    """Import scipy.spatial in a thread of its own (started, returned: join it before the 50 Hz
+    loop, so that the loop never waits for an import)."""
+    def load() -> None:
+        import scipy.spatial  # noqa: F401 - imported for later use
+
+    thread = threading.Thread(target=load, name="import scipy.spatial", daemon=True)
+    thread.start()
+    return thread
+
+
 class MapQueryError(ValueError):
     """An invalid lookup option or query point."""
 
@@ -138,7 +160,7 @@ class DisturbanceMap:
         self._n = 0
         self._cap = _INITIAL_CAPACITY
         self._data = {name: np.empty((self._cap, w) if w else self._cap) for name, w in MAP_ARRAYS.items()}
-        self._tree: cKDTree | None = None
+        self._tree = None  # a scipy.spatial.cKDTree once built
         self._tree_size = -1
 
     # --- recording --------------------------------------------------------------------
@@ -245,7 +267,7 @@ class DisturbanceMap:
 
     def build_index(self) -> None:
         """(Re)build the KD-tree now (otherwise the first query after an append does)."""
-        self._tree = cKDTree(self._data["pos_ned_m"][: self._n].copy()) if self._n else None
+        self._tree = kdtree(self._data["pos_ned_m"][: self._n].copy()) if self._n else None
         self._tree_size = self._n
 
     def query(self, pos_ned_m: Sequence[float], lookup: str = DEFAULT_LOOKUP, k: int = DEFAULT_K,

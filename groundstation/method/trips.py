@@ -32,9 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scipy.spatial import cKDTree
-
-from groundstation.method.dmap import DisturbanceMap
+from groundstation.method.dmap import DisturbanceMap, kdtree
 
 __all__ = ["merge_trips", "trip_noise_n", "record_error_n", "CHANGE_CHI2", "MAX_TRIPS", "TRIP_ARRAYS"]
 
@@ -89,7 +87,7 @@ def merge_trips(prior: DisturbanceMap, trip: DisturbanceMap, *, k: int, max_dist
     prior_trips = _extra(prior, "trips", np.ones(len(prior)))
     prior_std = _extra(prior, "force_std_ned_n", np.zeros((len(prior), 3)))
     kk = max(1, min(int(k), len(prior)))
-    dist, idx = cKDTree(p["pos_ned_m"]).query(a["pos_ned_m"], k=kk, distance_upper_bound=max_distance_m)
+    dist, idx = kdtree(p["pos_ned_m"]).query(a["pos_ned_m"], k=kk, distance_upper_bound=max_distance_m)
     dist = dist.reshape(n, kk)
     idx = idx.reshape(n, kk)
     valid = np.isfinite(dist)

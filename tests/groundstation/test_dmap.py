@@ -316,3 +316,18 @@ def test_the_response_smoothing_halves_the_power_where_the_vehicles_response_doe
     assert response_smoothing_sigma_m(2.0, 0.0) == 0.0
     with pytest.raises(MapQueryError, match="must be >= 0"):
         response_smoothing_sigma_m(-1.0, 0.1)
+
+
+def test_the_ground_station_starts_without_scipy_spatial_and_imports_it_ahead_of_the_loop():
+    """scipy.spatial costs 0.2-0.4 s of the command's start (docs/benchmarks.md): the command
+    line does not import it; a flight imports it in a thread while it waits for the vehicle and
+    joins that thread before its loop (groundstation.app.flight), so the loop never imports."""
+    import subprocess
+    import sys
+    code = ("import sys, groundstation.app.cli, groundstation.app.flight\n"
+            "assert 'scipy.spatial' not in sys.modules, 'imported with the command'\n"
+            "from groundstation.method import dmap\n"
+            "dmap.prefetch_kdtree().join()\n"
+            "assert 'scipy.spatial' in sys.modules\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
