@@ -674,9 +674,14 @@ class FlightRunner:
         self.timing.end_return()
         res = self.timing.return_residual()
         if res is not None:
-            weight_n = self.mission.vehicle.mass_kg * estimation.GRAVITY_M_S2
+            w = self._weight_n
             self.say(f"return: the thrust direction followed the fitted response with R^2 {res.r2[0]:.2f}/{res.r2[1]:.2f}, "
-                     f"departing by {weight_n * res.rms[0]:.3f}/{weight_n * res.rms[1]:.3f} N rms (N/E, at hover thrust)")
+                     f"departing by {w * res.rms[0]:.3f}/{w * res.rms[1]:.3f} N rms (N/E, at hover thrust)")
+
+    @property
+    def _weight_n(self) -> float:
+        """The vehicle's weight, N: the hover thrust a tilt's share of turns into a force."""
+        return self.mission.vehicle.mass_kg * estimation.GRAVITY_M_S2
 
     def facts(self) -> rundir.FlightFacts:
         """The figures report.json takes from the flight."""
@@ -686,9 +691,7 @@ class FlightRunner:
                                   vehicle_time_s=t.vehicle_time_s, wall_time_s=t.wall_time_s,
                                   cpu_time_s=t.cpu_time_s, setpoint_resends=self.clock.kicks,
                                   accel_noise_m_s2=self.accel_noise,
-                                  response_lag=dict(self.timing.as_dict(self.mission.vehicle.mass_kg
-                                                                        * estimation.GRAVITY_M_S2),
-                                                    **self._velocity_facts(),
+                                  response_lag=dict(self.timing.as_dict(self._weight_n), **self._velocity_facts(),
                                                     lag_compensation=self.timing.leads.lag_compensation(
                                                         self.mission.map.lag_compensation)),
                                   setpoint_timing=self.files.timing.as_dict(), warnings=tuple(self.warnings),

@@ -188,11 +188,15 @@ def model_response(fit: LagFit, commands: np.ndarray, tick_s: float, start: np.n
     u = np.asarray(commands, dtype=float)
     dead = max(0, int(round((fit.lag_s - fit.tau_s) / tick_s - 0.5)))
     a = 1.0 - math.exp(-tick_s / fit.tau_s)
-    y = np.empty_like(u)
-    y[0] = u[0] if start is None else start
-    for k in range(len(u) - 1):
-        y[k + 1] = y[k] + a * (u[max(k - dead, 0)] - y[k])
-    return y
+    y0 = (u[0] if start is None else np.asarray(start, dtype=float)).reshape(-1).tolist()
+    out = []
+    for col, yk in zip(u.reshape(len(u), -1).T.tolist(), y0):  # plain floats: run at the landing's first tick
+        y = [yk]
+        for k in range(len(col) - 1):
+            yk = yk + a * (col[max(k - dead, 0)] - yk)
+            y.append(yk)
+        out.append(y)
+    return np.ascontiguousarray(np.array(out).T).reshape(u.shape)  # laid out as the commands: sums agree
 
 
 def response_residual(fit: LagFit, commands: np.ndarray, measured: np.ndarray, window: slice,
@@ -391,6 +395,7 @@ class VehicleTiming:
         self.uplink = UplinkDelay(int(round(tick_s * 1000.0)))
         self._uplink_at_return: tuple[float | None, int] = (None, 0)
         self._return_ticks: list[int | None] = [None, None]  # the estimator's samples: first of the return, first after it
+        self._return_residual: ResponseResidual | None = None  # measured when the return ended
 
     def start_outbound(self) -> bool:
         """Fit the lag on the take-off for the outbound; True when the identified lag is adopted."""
@@ -403,14 +408,18 @@ class VehicleTiming:
         return self.leads.refit() is not None and self.leads.adopted
 
     def end_return(self) -> None:
-        """The return's last tick has been added."""
+        """The return's last tick has been added: its departure is measured, once."""
         if self._return_ticks[0] is not None and self._return_ticks[1] is None:
             self._return_ticks[1] = len(self.leads.estimator)
+            self._return_residual = self._residual()
 
     def return_residual(self) -> ResponseResidual | None:
         """How far the vehicle's thrust direction departed on the return (until now, if it has
         not ended) from what the lag fitted for it makes of the commands; None before the
         return or without a fit."""
+        return self._return_residual if self._return_ticks[1] is not None else self._residual()
+
+    def _residual(self) -> ResponseResidual | None:
         start, stop = self._return_ticks
         if start is None or self.leads.fit is None:
             return None
