@@ -424,7 +424,7 @@ class FlightRunner:
         if smoothed is not None and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
             self.record_smoothing_m = sigma
             self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
-                     f"{lag_s:.3f} s response at the return's {self.mission.return_leg.speed_m_s:g} m/s)")
+                     f"{lag_s:.3f} s response at the {self.reference.return_reached_speed_m_s:.3g} m/s the return reaches)")
             return smoothed
         return moved
 
@@ -451,7 +451,8 @@ class FlightRunner:
         dmap.build_index()
         smoothed, sigma, lag_s = None, None, self.timing.leads.lookahead_s
         if mp.response_smoothing:
-            sigma = response_smoothing_sigma_m(self.mission.return_leg.speed_m_s, lag_s)
+            # at the speed the return's reference reaches, which a short route caps below the mission's
+            sigma = response_smoothing_sigma_m(self.reference.return_reached_speed_m_s, lag_s)
             if sigma > 0.0:
                 smoothed = dmap.smoothed_along_path(sigma)
                 smoothed.build_index()

@@ -220,12 +220,13 @@ class RoundTripReference:
         t += float(settle_s)
         self._phase_times["takeoff"] = (0.0, t)
 
-        t_end = self._add_route(self.route_points_ned_m, outbound_speed_m_s, t)
+        t_end, self.outbound_reached_speed_m_s = self._add_route(self.route_points_ned_m, outbound_speed_m_s, t)
         self._phase_times["outbound"] = (t, t_end)
         t = t_end
         self._phase_times["hold"] = (t, t + float(hold_at_b_s))
         t += float(hold_at_b_s)
-        t_end = self._add_route(self.route_points_ned_m[::-1], return_speed_m_s, t)
+        # a leg too short for its speed cruises slower (RestToRestMove): the speed each leg reaches
+        t_end, self.return_reached_speed_m_s = self._add_route(self.route_points_ned_m[::-1], return_speed_m_s, t)
         self._phase_times["return"] = (t, t_end)
         t = t_end
 
@@ -253,16 +254,19 @@ class RoundTripReference:
         self._starts.append(start)
         return start + move.duration_s
 
-    def _add_route(self, points: list[np.ndarray], speed_m_s: float, t_s: float) -> float:
+    def _add_route(self, points: list[np.ndarray], speed_m_s: float, t_s: float) -> tuple[float, float]:
+        """Append the moves along ``points``; returns their end time and the fastest cruise they reach."""
         segments = len(points) - 1
         accel = self.max_accel_m_s2 / 2.0 if (self.corner_blend and segments > 1) else self.max_accel_m_s2
         prev: RestToRestMove | None = None
+        fastest = 0.0
         for p, q in zip(points[:-1], points[1:]):
             move = RestToRestMove(p, q, speed_m_s, accel)
             overlap = min(prev.t_acc_s, move.t_acc_s) if (self.corner_blend and prev is not None) else 0.0
             t_s = self._add(move, t_s, overlap)
+            fastest = max(fastest, move.speed_m_s)
             prev = move
-        return t_s
+        return t_s, fastest
 
     # --- queries ----------------------------------------------------------------------
 

@@ -112,6 +112,19 @@ def test_leg_durations_by_hand():
     assert t1 - t0 == pytest.approx(2.5 / 1.0 + 2 * 1.0 / 2.0)
 
 
+def test_each_leg_reports_the_speed_it_reaches():
+    # 2.5 m at 2 m/s^2 reaches at most sqrt(2 * 2.5 / 2) = 1.58 m/s (no cruise): a 3 m/s return
+    # flies as that, and the fastest sample of the reference says so; 1 m/s is reached
+    ref = straight(return_speed_m_s=3.0)
+    assert ref.return_reached_speed_m_s == pytest.approx(math.sqrt(2.0 * 2.5 / 2.0))
+    t0, t1 = ref.phase_times["return"]
+    ts = np.linspace(t0, t1, 2001)
+    assert max(np.linalg.norm(ref.kinematics(t)[1]) for t in ts) == pytest.approx(ref.return_reached_speed_m_s,
+                                                                                  rel=1e-4)
+    assert straight().return_reached_speed_m_s == 1.0
+    assert straight().outbound_reached_speed_m_s == 0.1
+
+
 @pytest.mark.parametrize("make", [straight, polyline, lambda: polyline(corner_blend=True)])
 def test_continuity_and_acceleration_bound(make):
     ref = make()
