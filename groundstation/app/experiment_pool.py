@@ -240,6 +240,8 @@ class ProcessPool:
     def interrupt(self, signum: int) -> None:
         """No worker starts another flight; ``signum`` goes to every worker once (the flights in
         the air land, a second call interrupts their landing)."""
+        if self._stop is None:  # closed: no worker is left
+            return
         self._stop.set()
         for pid in self._worker_pids():
             try:
@@ -248,8 +250,16 @@ class ProcessPool:
                 pass
 
     def close(self) -> None:
+        """Stop the workers and release the pool's semaphores: the Event and Queue shared with
+        the workers are named semaphores that multiprocessing's resource tracker reports as leaked
+        (a warning at exit) unless they are freed before the interpreter ends. The executor holds
+        them too (its initargs), so every reference goes."""
+        if self._executor is None:
+            return
         self._executor.shutdown(wait=True, cancel_futures=True)
         self._pid_queue.close()
+        self._pid_queue.join_thread()
+        self._executor = self._stop = self._pid_queue = None
 
 
 def signal_number(exc: BaseException) -> int:

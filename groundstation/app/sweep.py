@@ -500,7 +500,7 @@ def run_sweep(sweep: Sweep, options: SweepOptions = SweepOptions()) -> SweepResu
             except ExperimentInterrupted as exc:
                 write_table(sweep, rows(), out_dir)
                 raise SweepInterrupted(f"{exc}; {len(done)} of {len(points)} points finished (table in "
-                                       f"{out_dir / TABLE_FILE}); the same command resumes") from None
+                                       f"{out_dir / TABLE_FILE}); resume with: gcs sweep {sweep.path} --out {out_dir}") from None
             done[point.name] = result.data
             write_table(sweep, rows(), out_dir)
             red, wred = result.data["reduction_pct"]["map_vs_baseline"], result.data["reduction_pct"][

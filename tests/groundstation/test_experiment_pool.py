@@ -58,6 +58,19 @@ def test_a_flight_that_cannot_start_in_a_worker_raises_its_own_error(tmp_path):
     assert "still/map/seed1" not in [f["run_dir"] for f in data["flights"]]
 
 
+def test_a_closed_pool_leaves_no_semaphore_behind():
+    """The pool's Event and Queue are named semaphores shared with the workers; a pool that is
+    closed frees them, so multiprocessing's resource tracker has nothing to warn about at exit
+    (it did: "There appear to be 8 leaked semaphore objects", on every gcs sweep). ``gcs`` ends
+    with os._exit (cli.console_main), where no finalizer runs: the pool must free them itself."""
+    code = ("import os\nfrom groundstation.app.experiment_pool import ProcessPool\n"
+            "pool = ProcessPool(2)\npool.close()\npool.close()\npool.interrupt(2)\nos._exit(0)\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                          cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    assert "leaked" not in proc.stderr, proc.stderr
+
+
 def test_pool_refuses_zero_jobs():
     with pytest.raises(ValueError, match="jobs: must be >= 1, got 0"):
         ProcessPool(0)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -225,7 +226,7 @@ def test_an_interrupted_sweep_keeps_the_finished_points_and_resumes(tmp_path):
             return super().__call__(mission, options)
 
     with pytest.raises(SweepInterrupted, match=r"interrupted by SIGTERM after 3 of 4 flights.*1 of 2 points finished"
-                                               r".*the same command resumes"):
+                                               rf".*resume with: gcs sweep {re.escape(str(sweep.path))} --out {re.escape(str(out))}$"):
         run_sweep(sweep, SweepOptions(out_dir=out, fly=SecondPointInterrupted(), quiet=True))
     assert [r["point"] for r in read_table(out / "sweep.csv")] == ["return_speed_m_s-0.5"]
     again = FakeFly()
