@@ -17,7 +17,7 @@ SIGTERM and SIGHUP are handled as Ctrl-C is (``stop_signals``). ``gcs experiment
 same way (4: a flight aborted, its figures leave it out), with 130 when interrupted (the flight
 in progress lands, no more are flown) and 1 when a flight and its still-air twin do not tick in
 step; ``gcs sweep`` as ``gcs experiment``. ``--ray`` without Ray installed is bad input (2, saying
-``pip install windback[ray]``), a Ray cluster that cannot be reached is no link (3).
+``pip install -e '.[ray]'``), a Ray cluster that cannot be reached is no link (3).
 """
 
 from __future__ import annotations
@@ -132,7 +132,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "are those of --jobs 1")
     exp.add_argument("--ray", metavar="ADDRESS", help="fly the flights as tasks on a Ray cluster (ray.init's "
                                                       "address: auto, HOST:PORT, ray://HOST:PORT, or local for a "
-                                                      "new local instance); needs pip install windback[ray]")
+                                                      "new local instance); needs pip install -e '.[ray]'")
     exp.add_argument("--flight-plots", action="store_true", help="also draw every flight's own plots/")
     exp.add_argument("--no-plots", action="store_true", help="no experiment plots")
     exp.set_defaults(func=_experiment)
@@ -151,7 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help=f"flights in the air at once (default: the number of cores, {default_jobs()} here; with "
                          "--ray the cluster's CPUs)")
     sw.add_argument("--ray", metavar="ADDRESS", help="fly the flights as tasks on a Ray cluster (as for gcs "
-                                                     "experiment --ray); needs pip install windback[ray]")
+                                                     "experiment --ray); needs pip install -e '.[ray]'")
     sw.add_argument("--no-plots", action="store_true", help="no plots")
     sw.set_defaults(func=_sweep)
     return parser

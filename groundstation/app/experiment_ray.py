@@ -1,4 +1,4 @@
-"""``--ray ADDRESS``: an experiment's flights as tasks on an existing Ray cluster (``pip install windback[ray]``).
+"""``--ray ADDRESS``: an experiment's flights as tasks on an existing Ray cluster (``pip install -e '.[ray]'``).
 
 Each flight is one Ray task (one CPU): on whichever node Ray places it, it flies
 ``flight.fly`` in lockstep with its own ``sitl`` child on that node's free ports, into a
@@ -29,7 +29,9 @@ from groundstation.app.atomic import write_bytes_atomic
 from groundstation.app.experiment_pool import (FlightJob, FlightNotFlown, FlightSummary, _RaisedInWorker, fly_job)
 from groundstation.app.stop_signals import interrupt_reason
 
-RAY_INSTALL_HINT = "pip install windback[ray]"
+RAY_INSTALL_HINT = "pip install -e '.[ray]' in windback's source directory"
+"""windback is installed from its clone (``make``: ``pip install -e '.[test]'``); the name on a
+package index is not this project."""
 CANCELLED_REASON = "interrupted: the Ray task was cancelled"
 """A flight's abort reason when Ray cancelled its task before it returned (it starts with
 ``experiment.INTERRUPTED_PREFIX``)."""

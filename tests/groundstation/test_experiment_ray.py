@@ -27,7 +27,7 @@ def test_ray_without_ray_exits_2_saying_how_to_install_it(monkeypatch, capsys, t
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     out = tmp_path / "out"
     assert cli.main(command + ["--ray", "auto", "--out", str(out)]) == 2
-    assert "--ray: Ray is not installed: pip install windback[ray]" in capsys.readouterr().err
+    assert "--ray: Ray is not installed: pip install -e '.[ray]' in windback's source directory" in capsys.readouterr().err
     assert not out.exists()
 
 

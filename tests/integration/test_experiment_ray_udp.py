@@ -1,6 +1,6 @@
 """gcs experiment --ray local against the SITL over real UDP: the flights as Ray tasks on a local Ray
 instance write the flight.csv files and figures of --jobs 1. Skipped where Ray is not installed
-(it is an optional extra, windback[ray]; CI does not need it)."""
+(it is an optional extra, ``pip install -e '.[ray]'``; CI does not need it)."""
 
 from __future__ import annotations
 
