@@ -43,13 +43,17 @@ Rule = Callable[["Checker", Any, str], Any]
 """``rule(checker, value, key) -> checked value``; raises ``checker.fail(key, ...)``."""
 
 
+FILE_KEY = "<file>"
+"""The key of a problem with the whole file (unreadable, empty, not YAML): not printed."""
+
+
 class SchemaError(ValueError):
     """A file is unreadable or invalid. ``str()`` is ``FILE: KEY: PROBLEM`` (``FILE: PROBLEM``
-    when no key applies). Each file type raises its own subclass (``MissionError``,
-    ``WorldError``)."""
+    when no key applies, or the problem is the whole file's: key :data:`FILE_KEY`). Each file
+    type raises its own subclass (``MissionError``, ``WorldError``)."""
 
     def __init__(self, path: str, key: str | None, problem: str):
-        where = f"{path}: {key}: " if key else f"{path}: "
+        where = f"{path}: {key}: " if key and key != FILE_KEY else f"{path}: "
         super().__init__(where + problem)
         self.path = path
         self.key = key

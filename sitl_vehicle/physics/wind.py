@@ -911,6 +911,9 @@ def load_world(name_or_path: str, seed: int = 0) -> World:
     if os.path.isdir(path):
         raise WorldError(path, "<file>", "is a directory, expected a world YAML file")
     if not os.path.isfile(path):
+        if path != name_or_path:  # a bare name that is no packaged world: name it, not the file it would be
+            raise WorldError(name_or_path, "<file>", "no such packaged world (packaged worlds: "
+                             + ", ".join(world_names()) + "; or give a world file's path)")
         raise WorldError(path, "<file>", "no such world file (packaged worlds: " + ", ".join(world_names()) + ")")
     data = read_yaml(path, WorldError, key="<file>", what="world YAML file", loader=YamlLoader)
     name = os.path.splitext(os.path.basename(path))[0]

@@ -68,9 +68,11 @@ def _write(tmp_path: Path, name: str) -> Path:
     return path
 
 
-def _expected(path: Path, name: str) -> tuple[str, str, str]:
+def _expected(path: Path, name: str) -> tuple[str, str]:
+    """The message's start (``FILE: KEY: ``, or ``FILE: `` for a problem of the whole file, whose
+    key ``<file>`` is not printed) and the problem it must name."""
     _, key, problem = CASES[name]
-    return str(path), key, problem
+    return (f"{path}: " if key == "<file>" else f"{path}: {key}: "), problem
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -79,8 +81,15 @@ def test_sitl_exits_2_naming_file_key_and_problem(tmp_path, capsys, name):
     code = sitl_cli.main(["--world", str(path), "--api-url", "udpout:127.0.0.1:9", "--gcs-url", "none"])
     err = capsys.readouterr().err
     assert code == sitl_cli.EXIT_BAD_INPUT
-    file, key, problem = _expected(path, name)
-    assert f"{file}: {key}: " in err and problem in err, err
+    where, problem = _expected(path, name)
+    assert where in err and problem in err and "<file>" not in err, err
+
+
+def test_sitl_names_a_world_that_is_no_packaged_one(capsys):
+    code = sitl_cli.main(["--world", "marsjet", "--api-url", "udpout:127.0.0.1:9", "--gcs-url", "none"])
+    err = capsys.readouterr().err
+    assert code == sitl_cli.EXIT_BAD_INPUT
+    assert "marsjet: no such packaged world (packaged worlds: complex, " in err and ".yaml" not in err, err
 
 
 @pytest.mark.sitl
@@ -101,7 +110,7 @@ def test_gcs_fly_exits_2_naming_file_key_and_problem(tmp_path):
     with ThreadPoolExecutor(4) as pool:
         results = list(pool.map(run, sorted(CASES)))
     for name, path, proc in results:
-        file, key, problem = _expected(path, name)
+        where, problem = _expected(path, name)
         out = proc.stdout + proc.stderr
         assert proc.returncode == 2, (name, out)
-        assert f"{file}: {key}: " in out and problem in out, (name, out)
+        assert where in out and problem in out, (name, out)
