@@ -26,6 +26,7 @@ import numpy as np
 from groundstation.app.atomic import write_atomic
 from groundstation.app.mapfile import MapFileError, load_map
 from groundstation.app.runlog import LEGS, FlightTable, RunFileError, leg_metrics, read_flight_csv
+from groundstation.app.wording import counted
 from groundstation.method.control import TICK_S
 
 if TYPE_CHECKING:
@@ -393,7 +394,7 @@ def plot_map(dmap: MapData, path: Path) -> Path:
     ax_f.set_ylabel("recorded force (N, NED)")
     ax_f.grid(True, lw=0.3)
     trips = "" if dmap.trips is None or not len(dmap) else (
-        f", {dmap.trips.min():.0f}-{dmap.trips.max():.0f} trips per sample (mean {dmap.trips.mean():.1f})")
+        f", {counted(dmap.trips.min(), 'trip', dmap.trips.max())} per sample (mean {dmap.trips.mean():.1f})")
     fig.suptitle(f"disturbance map {dmap.path.name}: {len(dmap)} samples{trips}")
     return _save(fig, path)
 
@@ -407,7 +408,7 @@ def _plot_learnt_return(ax, lr) -> None:
         ax.plot(lr.t_s, lr.mean_ned_n[:, i], lw=0.8, ls=":", color=line.get_color(),
                 label="needed, mean over trips" if i == 0 else None)
     w = "/".join(f"{x:.2f}" for x in lr.weights())
-    ax.set_title(f"learnt return: {lr.trips.max():.0f} trips measured, {lr.steps.max():.0f} steps, share {w}",
+    ax.set_title(f"learnt return: {counted(lr.trips.max(), 'trip')} measured, {counted(lr.steps.max(), 'step')}, share {w}",
                  fontsize=9)
     ax.set_xlabel("return time (s)")
     ax.set_ylabel("learnt force (N, NED)")

@@ -23,6 +23,7 @@ from groundstation.app import plots
 from groundstation.app.atomic import AtomicWriteError
 from groundstation.app.exitcodes import EXIT_BAD_INPUT, EXIT_OK
 from groundstation.app.runlog import RunFileError, read_flight_csv, read_report
+from groundstation.app.wording import counted
 from groundstation.method.control import TICK_S
 
 REPORT_FILE = "report.json"
@@ -245,9 +246,9 @@ def map_show_command(path: str | os.PathLike, console: Console | None = None) ->
         _, f = lr.correction(TICK_S)
         steps = int(lr.steps.max()) if len(lr) else 0
         console.print(f"learnt return: {len(lr)} samples over {lr.t_s[-1] - lr.t_s[0]:.2f} s, measured on "
-                      f"{lr.trips.min():.0f}-{lr.trips.max():.0f} trips without it (repeating share "
-                      + "/".join(f"{w:.2f}" for w in lr.weights()) + f" N/E/D), {steps} learning "
-                      f"step{'' if steps == 1 else 's'}; the next trip on this route is fed up to "
+                      f"{counted(lr.trips.min(), 'trip', lr.trips.max())} without it (repeating share "
+                      + "/".join(f"{w:.2f}" for w in lr.weights()) + f" N/E/D), {counted(steps, 'learning step')}"
+                      f"; the next trip on this route is fed up to "
                       f"{float(np.max(np.linalg.norm(f, axis=1))) if len(f) else 0.0:.3f} N",
                       highlight=False, markup=False, soft_wrap=True)
     if dmap.meta:

@@ -44,6 +44,7 @@ from groundstation.app.mission import Mission, controller_gains
 from groundstation.app.safety import Abort, check_in_flight
 from groundstation.app.status_publisher import StatusPublisher
 from groundstation.app.stop_signals import interrupt_reason
+from groundstation.app.wording import counted
 from groundstation.link.profiles import AttitudeSetpointSender, AutopilotProfile, SetpointError
 from groundstation.link.session import Session
 from groundstation.link.telemetry import LinkLostError, Telemetry, TickSample, VehicleClock, VehicleDataError
@@ -497,8 +498,8 @@ class FlightRunner:
             result = lr.finish()
             if result is not None:
                 self.files.dmap.learning = result
-                self.say(f"return learnt into the map: {lr.facts['trips']} trips measured without a learnt force, "
-                         f"{lr.facts['steps']} learning steps")
+                self.say(f"return learnt into the map: {counted(lr.facts['trips'], 'trip')} measured without a "
+                         f"learnt force, {counted(lr.facts['steps'], 'learning step')}")
             return
         m = self.controller.mass_kg
         self.learner.add(tr, [m * (cmd.accel_cmd_ned_m_s2[i] - ref.acc_ned_m_s2[i]) for i in range(3)], learnt)
