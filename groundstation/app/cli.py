@@ -182,8 +182,11 @@ def _make_pool(cmd: str, args: argparse.Namespace, console, one_at_a_time: bool 
 def _variant_list(text: str) -> tuple[str, ...]:
     items = tuple(v.strip() for v in text.split(",") if v.strip())
     bad = [v for v in items if v not in RETURN_MODES]
-    if bad or not items:
+    if not items:
         raise argparse.ArgumentTypeError(f"each variant must be one of {', '.join(RETURN_MODES)}, got {text!r}")
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown variant{'s' if len(bad) > 1 else ''} {', '.join(map(repr, bad))} "
+                                         f"in {text!r}: each must be one of {', '.join(RETURN_MODES)}")
     if len(set(items)) != len(items):
         raise argparse.ArgumentTypeError(f"a variant is repeated in {text!r}")
     return items

@@ -80,6 +80,8 @@ def load_map(path: str | os.PathLike) -> DisturbanceMap:
         different lengths, non-finite values, or a ``meta`` that is not a JSON object.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MapFileError(path, "is a directory, expected a map file (a run's map.npz)")
     if not os.path.isfile(path):
         raise MapFileError(path, "no such file")
     try:

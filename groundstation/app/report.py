@@ -169,6 +169,15 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
     if not run_dir.is_dir():
         return _error("gcs report", RunFileError(f"{run_dir}: no such run directory"))
     notes: list[str] = []
+    if not (run_dir / REPORT_FILE).exists():
+        from groundstation.app.sweep import EXPERIMENT_FILE, SWEEP_FILE
+        for holder, what in ((EXPERIMENT_FILE, "an experiment's"), (SWEEP_FILE, "a sweep's")):
+            if (run_dir / holder).is_file():
+                flights = sorted(run_dir.rglob(REPORT_FILE))
+                hint = f", e.g. gcs report {flights[0].parent}" if flights else ""
+                return _error("gcs report", RunFileError(
+                    f"{run_dir}: {what} directory ({holder}), not a flight's: give one of its flights' run "
+                    f"directories{hint}"))
     try:
         report = read_report(run_dir / REPORT_FILE)  # a broken report fails before a second of drawing
         if never_flown(run_dir, report):

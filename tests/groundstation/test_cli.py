@@ -18,7 +18,8 @@ def test_cli_requires_sitl(capsys):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--variants", "map,fast"], "each variant must be one of pd, baseline, map, oracle"),
+    (["--variants", "map,fast"], "unknown variant 'fast' in 'map,fast': each must be one of pd, baseline, map, oracle"),
+    (["--variants", ","], "each variant must be one of pd, baseline, map, oracle, got ','"),
     (["--variants", "map,map"], "a variant is repeated"),
     (["--repeats", "0"], "must be >= 1, got 0"),
     (["--repeats", "two"], "must be an integer"),

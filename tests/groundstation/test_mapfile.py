@@ -65,6 +65,8 @@ def test_load_errors_name_the_file_and_the_problem(tmp_path):
     with pytest.raises(MapFileError, match="no such file") as e:
         load_map(tmp_path / "none.npz")
     assert "none.npz" in str(e.value)
+    with pytest.raises(MapFileError, match="is a directory, expected a map file") as e:
+        load_map(tmp_path)
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"this is not a zip archive at all")
     with pytest.raises(MapFileError, match="not an npz") as e:

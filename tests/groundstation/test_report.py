@@ -107,6 +107,17 @@ def test_report_command_exits_2_naming_the_file(tmp_path, capsys, damage, needle
     assert needle in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("holder, what", [("experiment.json", "an experiment's"), ("sweep.json", "a sweep's")])
+def test_report_command_on_an_experiment_names_it_and_one_of_its_flights(tmp_path, capsys, holder, what):
+    exp = tmp_path / "exp"
+    run = make_run(exp / "jet" / "map" / "seed1")
+    (exp / holder).write_text("{}")
+    assert report.report_command(exp) == 2
+    err = capsys.readouterr().err
+    assert f"{exp}: {what} directory ({holder}), not a flight's" in err
+    assert f"e.g. gcs report {run}" in err
+
+
 def test_report_command_on_missing_directory(tmp_path, capsys):
     assert report.report_command(tmp_path / "nope") == 2
     assert "nope: no such run directory" in capsys.readouterr().err
