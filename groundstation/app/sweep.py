@@ -142,7 +142,10 @@ def load_sweep(path: str | os.PathLike) -> Sweep:
     name = Text()(c, data["name"], "name") if "name" in data else Path(path_s).stem
     if not all(ch.isalnum() or ch in "_.-" for ch in name):
         raise c.fail("name", f"must be letters, digits, '_', '.' or '-', got {name!r}")
-    mission = load_mission(_resolve(base, Text()(c, data["mission"], "mission")))
+    mission_path = _resolve(base, Text()(c, data["mission"], "mission"))
+    if not Path(mission_path).is_file():  # named here, with the key that gave it
+        raise c.fail("mission", f"no such mission file: {mission_path}")
+    mission = load_mission(mission_path)
     world = None
     if "world" in data:
         w = Text()(c, data["world"], "world")

@@ -70,6 +70,7 @@ def test_the_shipped_sweeps_load():
     ({"mission": "M", "world": str(STILL_WORLD_FILE), "grid": {"jet_exit_speed_m_s": [4]}},
      "grid.jet_exit_speed_m_s", "has no jet component to change"),
     ({"mission": "M", "world": "nowhere/jet.yaml", "grid": {"return_speed_m_s": [1]}}, "world", "no such world file"),
+    ({"mission": "nowhere/m.yaml", "grid": {"return_speed_m_s": [1]}}, "mission", "no such mission file: "),
     ({"mission": "M", "grid": {"return_speed_m_s": [1]}, "variants": ["pd", "map"]}, "variants",
      "must include baseline and map"),
     ({"mission": "M", "grid": {"return_speed_m_s": [1]}, "variants": ["baseline", "fast"]}, "variants[1]",
