@@ -194,8 +194,8 @@ def report_command(run_dir: str | os.PathLike, console: Console | None = None) -
         return _error("gcs report", RunFileError(f"{exc.filename or run_dir}: {exc.strerror or exc}"))
     for note in notes:
         console.print(f"note: {note}", style="yellow", highlight=False, markup=False, soft_wrap=True)
-    console.print(f"plots rebuilt: {', '.join(p.name for p in written) or 'none'} in {run_dir / plots.PLOTS_DIR}",
-                  highlight=False, markup=False, soft_wrap=True)
+    console.print(f"plots rebuilt: {', '.join(p.name for p in written)} in {run_dir / plots.PLOTS_DIR}" if written
+                  else "plots rebuilt: none", highlight=False, markup=False, soft_wrap=True)
     return EXIT_OK
 
 

@@ -1,6 +1,7 @@
 """The end-of-flight summary, `gcs report RUN_DIR` and `gcs map show MAP.npz` on a synthetic run."""
 
 import io
+import json
 import os
 import shutil
 import subprocess
@@ -116,6 +117,20 @@ def test_report_command_on_an_experiment_names_it_and_one_of_its_flights(tmp_pat
     err = capsys.readouterr().err
     assert f"{exp}: {what} directory ({holder}), not a flight's" in err
     assert f"e.g. gcs report {run}" in err
+
+
+def test_report_command_on_a_run_that_never_flew_draws_nothing_and_says_so(tmp_path):
+    run = make_run(tmp_path / "run")
+    (run / "flight.csv").unlink()
+    shutil.rmtree(run / "plots", ignore_errors=True)
+    data = json.loads((run / "report.json").read_text())
+    data.update(legs={}, aborted=True, abort_reason="did not start: no heartbeat")
+    (run / "report.json").write_text(json.dumps(data))
+    console, buf = _console()
+    assert report.report_command(run, console) == 0
+    out = buf.getvalue()
+    assert "the flight never started: no plots drawn" in out
+    assert "plots rebuilt: none\n" in out and not (run / "plots").exists()
 
 
 def test_report_command_on_missing_directory(tmp_path, capsys):
