@@ -312,13 +312,14 @@ def reduction_words(reduction: float | None) -> str:
 
 
 def print_summary(data: Mapping, console) -> None:
-    """The figures of experiment.json as rich tables (mm, mean ± sample std)."""
+    """The figures of experiment.json as rich tables (mm, mean ± sample std). The tables' titles
+    and notes are lines of their own: a rich table wraps its title to the table's width, which
+    would break them mid-phrase in a piped log."""
     from rich.table import Table
 
-    table = Table(title=f"{data['mission']} in {data['world']}, {data['repeats']} repeat(s): position error RMSE, "
-                        "mm, mean±std", title_justify="left",
-                  caption="wind: RMSE of the error's difference to the still-air twin; Δ: change of the mean "
-                          "against baseline", caption_justify="left")
+    say = lambda text: console.print(text, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
+    say(f"{data['mission']} in {data['world']}, {data['repeats']} repeat(s): position error RMSE, mm, mean±std")
+    table = Table()
     for col in ("variant", "return", "outbound", "return wind", "outbound wind", "Δ return", "Δ wind"):
         table.add_column(col, justify="left" if col == "variant" else "right")
     all_red = data.get("reduction_pct_all", {})
@@ -329,8 +330,8 @@ def print_summary(data: Mapping, console) -> None:
                       _mm(v["outbound_wind_rmse_m"]), "" if base else _change(r.get("return_rmse_m")),
                       "" if base else _change(r.get("return_wind_rmse_m")))
     console.print(table)
+    say("wind: RMSE of the error's difference to the still-air twin; Δ: change of the mean against baseline")
     red = data["reduction_pct"]
-    say = lambda text: console.print(text, markup=False, highlight=False, soft_wrap=True)  # noqa: E731
     flown = set(data["variants"])
     if "baseline" not in flown:
         say("no reductions: they are against baseline, which was not flown (add it to --variants)")
@@ -361,8 +362,8 @@ def print_summary(data: Mapping, console) -> None:
                if "map" in corrected and "baseline" in corrected else ""))
     slow = data.get("slow_comparison")
     if slow:
-        st = Table(title=f"the paper's first comparison: return at {slow['speed_m_s']:g} m/s, mm, mean±std",
-                   title_justify="left")
+        say(f"the paper's first comparison: return at {slow['speed_m_s']:g} m/s, mm, mean±std")
+        st = Table()
         for col in ("variant", "slow return", "slow return wind"):
             st.add_column(col, justify="left" if col == "variant" else "right")
         for variant, v in slow["variants"].items():
