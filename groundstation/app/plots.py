@@ -382,7 +382,8 @@ def plot_map(dmap: MapData, path: Path) -> Path:
                 sd = dmap.force_std_ned_n[:, i]
                 ax_f.fill_between(t, f[:, i] - sd, f[:, i] + sd, color=line.get_color(), alpha=0.25, lw=0,
                                   label="± spread over trips" if i == 0 else None)
-        ax_f.plot(t, np.linalg.norm(f, axis=1), color="k", lw=1.0, label="|f_d|")
+        # dashed and beneath: where one component carries the force, |f_d| lies on top of it
+        ax_f.plot(t, np.linalg.norm(f, axis=1), color="k", lw=0.8, ls="--", zorder=1, label="|f_d|")
         ax_f.legend(fontsize=8)
     else:
         _note(ax_top, "the map holds no samples")
