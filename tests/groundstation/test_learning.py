@@ -255,5 +255,5 @@ def test_map_show_says_what_the_next_trip_would_be_fed(tmp_path):
     assert map_show_command(tmp_path / "map.npz", Console(file=out, width=200)) == 0
     assert (tmp_path / "map.png").stat().st_size > 0   # drawn with the learnt return's panel
     line = next(x for x in out.getvalue().splitlines() if x.startswith("learnt return"))
-    assert f"{len(T)} samples over 2.50 s" in line and "2-2 trips" in line and "1.00/1.00/0.00" in line
+    assert f"{len(T)} samples over 2.50 s" in line and "measured on 2 trips without" in line and "1.00/1.00/0.00" in line
     assert "1 learning step;" in line and "up to 0.050 N" in line   # the gain 0.5 of the profile's amplitude, 0.1 N
