@@ -35,12 +35,42 @@ from typing import Any
 import yaml
 
 __all__ = [
+    "add_version_option",
+    "installed_version",
     "SchemaError", "Checker", "Rule", "Number", "Integer", "Text", "Choice", "Triple", "Nullable", "Record",
     "key_path", "kind", "read_yaml",
 ]
 
 Rule = Callable[["Checker", Any, str], Any]
 """``rule(checker, value, key) -> checked value``; raises ``checker.fail(key, ...)``."""
+
+
+def installed_version() -> str:
+    """The installed windback's version, or ``unknown`` when the package is run from a tree that
+    was never installed."""
+    from importlib.metadata import PackageNotFoundError, version  # 70 ms: only when asked
+    try:
+        return version("windback")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def add_version_option(parser) -> None:
+    """``--version``: print ``PROG (windback) VERSION`` and exit. Both halves' command lines have
+    it, so it lives here beside their other shared code; the version is looked up only when the
+    option is given (reading the installed metadata costs some 70 ms, every start would pay it)."""
+    import argparse
+
+    class VersionAction(argparse.Action):
+        def __init__(self, option_strings, dest, **kwargs):
+            super().__init__(option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, nargs=0,
+                             help="print the version and exit")
+
+        def __call__(self, parser, namespace, values, option_string=None):
+            print(f"{parser.prog} (windback) {installed_version()}")
+            parser.exit()
+
+    parser.add_argument("--version", action=VersionAction)
 
 
 FILE_KEY = "<file>"

@@ -32,6 +32,7 @@ from groundstation.app.experiment import DEFAULT_FIRST_SEED, DEFAULT_REPEATS, DE
 from groundstation.app.mission import RETURN_MODES, MissionError, load_mission
 from groundstation.app.stop_signals import interrupt_exit_code, interrupt_reason, stop_signals_interrupt
 from groundstation.app.terminal import make_console
+from windback_schema import add_version_option
 
 
 def _error(command: str, message: str, code: int) -> int:
@@ -43,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="gcs", description="windback ground station: fly round trips through wind over MAVLink, "
                                 "record the disturbance on the way out, feed it forward on the way back.")
+    add_version_option(parser)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 

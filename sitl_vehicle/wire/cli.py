@@ -32,6 +32,7 @@ from sitl_vehicle.wire.errors import CliValueError, SigningKeyError, WireError
 from sitl_vehicle.wire.geo import GeoPoint, LocalProjection
 from sitl_vehicle.wire.link import Link, parse_link_url
 from sitl_vehicle.wire.radio import RadioConfig
+from windback_schema import add_version_option
 
 DEFAULT_API_URL = "udpout:127.0.0.1:14540"
 DEFAULT_GCS_URL = "udpout:127.0.0.1:14550"
@@ -135,6 +136,7 @@ def read_signing_key(path: str) -> bytes:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sitl", description="windback SITL vehicle: a simulated PX4-like quadrotor "
                                 "in wind, speaking MAVLink 2 over UDP.")
+    add_version_option(p)
     p.add_argument("--world", default="still", help="wind world: a packaged name (" +
                    ", ".join(packaged_world_names()) + ") or a YAML path (default: still)")
     p.add_argument("--lockstep", action="store_true", help="advance 20 ms per SET_ATTITUDE_TARGET on the "
