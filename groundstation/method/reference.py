@@ -167,6 +167,12 @@ class RoundTripReference:
         slowing-down and speeding-up phases (the corner is cut; peak acceleration of the
         route's moves halved so the sum of two overlapping moves stays within
         ``max_accel_m_s2``).
+
+    Attributes
+    ----------
+    outbound_reached_speed_m_s, return_reached_speed_m_s : float
+        The fastest cruise each leg reaches, m/s: its speed, or less where a segment is too short
+        to reach it (``sqrt(a L / 2)``, :class:`RestToRestMove`).
     """
 
     def __init__(self, start_ned_m: Sequence[float], takeoff_altitude_m: float,
