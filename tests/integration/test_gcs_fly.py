@@ -218,6 +218,23 @@ def test_tiny_tracking_limit_aborts_exit_4_with_the_run_written(tmp_path):
     assert (out / "flight.csv").exists() and (out / "telemetry.tlog").exists()
 
 
+def test_a_return_too_fast_for_its_route_smooths_the_record_for_the_speed_it_reaches(tmp_path):
+    """The 1.0 m route at the reference's 2 m/s^2 reaches sqrt(2 * 1.0 / 2) = 1.0 m/s whatever is
+    asked above it: a return asked for at 3 m/s flies as 1 m/s, and the record is smoothed for the
+    vehicle's response at 1 m/s, not at 3."""
+    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
+    m["name"] = "short_jet_fast"
+    m["return"]["speed_m_s"] = 3.0
+    path = tmp_path / "fast.yaml"
+    path.write_text(yaml.safe_dump(m))
+    proc, out = fly(tmp_path, path, "--no-plots")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = report(out)
+    assert r["map"]["lag_compensation"] == "shift"
+    assert r["map"]["response_smoothing_m"] == pytest.approx(math.sqrt(math.log(2.0)) * 1.0 * r["map"]["lookahead_s"])
+    assert "at the 1 m/s the return reaches" in proc.stdout
+
+
 def test_a_route_south_and_west_of_the_origin_spawns_there(tmp_path):
     """A with negative north and east: the spawn handed to the SITL starts with a minus sign."""
     m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
