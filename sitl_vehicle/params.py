@@ -16,6 +16,8 @@ from typing import Any, Mapping
 
 import yaml
 
+from windback_schema import FILE_KEY, SchemaError
+
 DEFAULT_PARAMS_PATH = os.path.join(os.path.dirname(os.path.abspath(__file__)), "vehicle_params.yaml")
 AIRFRAMES_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "airframes")
 
@@ -43,14 +45,14 @@ ROTOR_SPIN_DIRS = (1, 1, -1, -1)
 ROTOR_NAMES = ("front_right", "rear_left", "front_left", "rear_right")
 
 
-class ParamsError(ValueError):
-    """A parameter file or override is invalid. ``str()`` reads ``FILE: KEY: problem``."""
+class ParamsError(SchemaError):
+    """A parameter file or override is invalid. ``str()`` reads ``FILE: KEY: problem``
+    (``FILE: problem`` for the whole file's, key :data:`FILE_KEY`), as every file's error does."""
 
-    def __init__(self, file: str, key: str, problem: str) -> None:
-        self.file = file
-        self.key = key
-        self.problem = problem
-        super().__init__(f"{file}: {key}: {problem}")
+    @property
+    def file(self) -> str:
+        """The parameter file, as the message names it."""
+        return self.path
 
 
 @dataclass(frozen=True)
@@ -279,9 +281,9 @@ def _load_yaml(file: str) -> Any:
         with open(file, "r", encoding="utf-8") as fh:
             return yaml.load(fh, Loader=YamlLoader)
     except OSError as exc:
-        raise ParamsError(file, "<file>", f"cannot read: {exc.strerror or exc}") from exc
+        raise ParamsError(file, FILE_KEY, f"cannot read: {exc.strerror or exc}") from exc
     except yaml.YAMLError as exc:
-        raise ParamsError(file, "<file>", f"not valid YAML: {exc}") from exc
+        raise ParamsError(file, FILE_KEY, f"not valid YAML: {exc}") from exc
 
 
 def load_params(path: str | None = None, overrides: Mapping[str, Any] | None = None) -> VehicleParams:

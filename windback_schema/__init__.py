@@ -25,6 +25,7 @@ in the class. Example::
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 from collections.abc import Callable, Mapping
@@ -35,8 +36,7 @@ from typing import Any
 import yaml
 
 __all__ = [
-    "add_version_option",
-    "installed_version",
+    "FILE_KEY", "add_version_option", "installed_version",
     "SchemaError", "Checker", "Rule", "Number", "Integer", "Text", "Choice", "Triple", "Nullable", "Record",
     "key_path", "kind", "read_yaml",
 ]
@@ -55,22 +55,23 @@ def installed_version() -> str:
         return "unknown"
 
 
-def add_version_option(parser) -> None:
+class _VersionAction(argparse.Action):
+    """``--version`` that looks the version up only when given (:func:`installed_version`)."""
+
+    def __init__(self, option_strings, dest, **kwargs):
+        super().__init__(option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, nargs=0,
+                         help="print the version and exit")
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog} (windback) {installed_version()}")
+        parser.exit()
+
+
+def add_version_option(parser: argparse.ArgumentParser) -> None:
     """``--version``: print ``PROG (windback) VERSION`` and exit. Both halves' command lines have
     it, so it lives here beside their other shared code; the version is looked up only when the
     option is given (reading the installed metadata costs some 70 ms, every start would pay it)."""
-    import argparse
-
-    class VersionAction(argparse.Action):
-        def __init__(self, option_strings, dest, **kwargs):
-            super().__init__(option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, nargs=0,
-                             help="print the version and exit")
-
-        def __call__(self, parser, namespace, values, option_string=None):
-            print(f"{parser.prog} (windback) {installed_version()}")
-            parser.exit()
-
-    parser.add_argument("--version", action=VersionAction)
+    parser.add_argument("--version", action=_VersionAction)
 
 
 FILE_KEY = "<file>"

@@ -23,7 +23,8 @@ import numpy as np
 
 from sitl_vehicle.params import YamlLoader
 from sitl_vehicle.physics.noise import NormalRows
-from windback_schema import Checker, Choice, Number, Record, Rule, SchemaError, Text, Triple, kind, read_yaml
+from windback_schema import (FILE_KEY, Checker, Choice, Number, Record, Rule, SchemaError, Text, Triple, kind,
+                             read_yaml)
 
 Vec3 = tuple[float, float, float]
 
@@ -887,7 +888,7 @@ def parse_world(data: Any, file: str, name: str, seed: int = 0) -> World:
     """Validate a world mapping (already read from YAML) and build it; errors name file and key."""
     ck = Checker(file, WorldError)
     if data is None:
-        raise ck.fail("<file>", "is empty, expected a mapping with air_density_kg_m3 and wind")
+        raise ck.fail(FILE_KEY, "is empty, expected a mapping with air_density_kg_m3 and wind")
     if not isinstance(data, Mapping):
         raise ck.fail("<top level>", "must be a mapping with air_density_kg_m3 and wind")
     top = ck.fields(data, None, _WORLD, required=("air_density_kg_m3", "wind"), allowed=_WORLD_KEYS)
@@ -909,12 +910,12 @@ def load_world(name_or_path: str, seed: int = 0) -> World:
     """
     path = resolve_world_path(name_or_path)
     if os.path.isdir(path):
-        raise WorldError(path, "<file>", "is a directory, expected a world YAML file")
+        raise WorldError(path, FILE_KEY, "is a directory, expected a world YAML file")
     if not os.path.isfile(path):
         if path != name_or_path:  # a bare name that is no packaged world: name it, not the file it would be
-            raise WorldError(name_or_path, "<file>", "no such packaged world (packaged worlds: "
+            raise WorldError(name_or_path, FILE_KEY, "no such packaged world (packaged worlds: "
                              + ", ".join(world_names()) + "; or give a world file's path)")
-        raise WorldError(path, "<file>", "no such world file (packaged worlds: " + ", ".join(world_names()) + ")")
-    data = read_yaml(path, WorldError, key="<file>", what="world YAML file", loader=YamlLoader)
+        raise WorldError(path, FILE_KEY, "no such world file (packaged worlds: " + ", ".join(world_names()) + ")")
+    data = read_yaml(path, WorldError, key=FILE_KEY, what="world YAML file", loader=YamlLoader)
     name = os.path.splitext(os.path.basename(path))[0]
     return parse_world(data, path, name, seed)
