@@ -415,49 +415,58 @@ class FlightRunner:
             raise Abort(str(exc)) from None
 
     def _record_for_return(self):
-        """The record the return feeds forward (prepared at the hold, or now with no hold): the
-        smoothed one where the return's lag compensation, decided now that the return refitted
-        the lag, is the shift; the record as moved back where it is the inverse."""
+        """The record the return feeds forward (prepared at the hold, or now with no hold), for
+        the return's lag compensation as decided now that the return refitted the lag: smoothed
+        to the vehicle's own response where the record is shifted, to the design vehicle's where
+        it is inverted (the feedback lead and the inverse make the vehicle answer as the design
+        does, so no finer detail is of use to it), as moved back where it is not smoothed."""
         if self._return_records is None:
             self._return_records = self._prepare_return_records()
-        moved, smoothed, sigma, lag_s = self._return_records
-        mp = self.mission.map
-        if smoothed is not None and self.timing.leads.lag_compensation(mp.lag_compensation) == "shift":
-            self.record_smoothing_m = sigma
-            self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: the vehicle's "
-                     f"{lag_s:.3f} s response at the {self.reference.return_reached_speed_m_s:.3g} m/s the return reaches)")
-            return smoothed
-        return moved
+        moved, smoothed = self._return_records
+        mode = self.timing.leads.lag_compensation(self.mission.map.lag_compensation)
+        if mode not in smoothed:
+            return moved
+        record, sigma, lag_s, whose = smoothed[mode]
+        self.record_smoothing_m = sigma
+        self.say(f"record smoothed along the path over {100 * sigma:.1f} cm (sigma: {whose} {lag_s:.3f} s "
+                 f"response at the {self.reference.return_reached_speed_m_s:.3g} m/s the return reaches)")
+        return record
 
     def _prepare_return_records(self):
         """With ``map.delay_compensation``, the record moved back along the path by the delay of
         the estimate that recorded it (the observer's ramp lag with the noise it measured, or the
         paper's low-pass's), since the force recorded at a place is the one met that long before
-        (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, also a
-        copy low-passed along the path to the vehicle's response at the return's speed
-        (``dmap.response_smoothing_sigma_m`` with the look-ahead's lag as identified by now), fed
-        where the feed-forward shifts the record (the response then passes no finer detail); an
-        inverted record is fed to restore that detail, and is fed unsmoothed. Returns (moved,
-        smoothed or None, sigma, the lag sigma came from). Some 20 ms of CPU for a 25 s record: done at the hold, where a
-        late setpoint does no harm."""
+        (docs/control.md "Where the record was taken"); with ``map.response_smoothing``, also
+        copies low-passed along the path (``dmap.response_smoothing_sigma_m`` at the speed the
+        return reaches): for a shifted record with the look-ahead's lag as identified by now, for
+        an inverted one with the design's lag (docs/control.md "Smoothing the record to the
+        vehicle's response"). Returns (moved, {lag compensation: (smoothed, sigma, lag, whose)}).
+        Some 20 ms of CPU per copy for a 25 s record: done at the hold, where a late setpoint does no harm."""
         dmap = self.files.dmap
         mp = self.mission.map
         if self.mission.return_leg.mode != "map":
-            return dmap, None, None, None
+            return dmap, {}
         if mp.delay_compensation:
             if self.record_delay_s is None:  # no hold at B: taken now
                 self._take_record_delay()
             self.say(f"record moved back {self.record_delay_s:.3f} s along the path (the outbound estimate's delay)")
             dmap = dmap.lag_compensated(self.record_delay_s)
         dmap.build_index()
-        smoothed, sigma, lag_s = None, None, self.timing.leads.lookahead_s
+        smoothed = {}
         if mp.response_smoothing:
+            leads = self.timing.leads
             # at the speed the return's reference reaches, which a short route caps below the mission's
-            sigma = response_smoothing_sigma_m(self.reference.return_reached_speed_m_s, lag_s)
-            if sigma > 0.0:
-                smoothed = dmap.smoothed_along_path(sigma)
-                smoothed.build_index()
-        return dmap, smoothed, sigma, lag_s
+            speed = self.reference.return_reached_speed_m_s
+            by_sigma = {}  # one copy where both lags are the design's (windback's own vehicle)
+            for mode, lag_s, whose in (("shift", leads.lookahead_s, "the vehicle's"),
+                                       ("invert", leads.default_s, "the design vehicle's")):
+                sigma = response_smoothing_sigma_m(speed, lag_s)
+                if sigma > 0.0:
+                    if sigma not in by_sigma:
+                        by_sigma[sigma] = dmap.smoothed_along_path(sigma)
+                        by_sigma[sigma].build_index()
+                    smoothed[mode] = (by_sigma[sigma], sigma, lag_s, whose)
+        return dmap, smoothed
 
     def _learning_wanted(self) -> bool:
         return self.mission.return_leg.mode == "map" and self.mission.map.return_learning

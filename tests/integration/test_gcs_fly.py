@@ -235,6 +235,27 @@ def test_a_return_too_fast_for_its_route_smooths_the_record_for_the_speed_it_rea
     assert "at the 1 m/s the return reaches" in proc.stdout
 
 
+def test_a_slow_vehicles_inverted_record_is_smoothed_to_the_design_vehicles_response(tmp_path):
+    """A vehicle whose motors lag 40 ms instead of 20 identifies a thrust-direction lag well above
+    the design's 0.11 s, so the return inverts the record (lag_compensation auto) and leads its
+    feedback back to the design's response: the record is then smoothed for the design's 0.11 s
+    at the return's 1 m/s, not for the vehicle's own (slower) lag."""
+    airframe = tmp_path / "slow_motors.yaml"
+    airframe.write_text("motor_time_constant_s: {value: 0.04, unit: s, source: a slower motor for the test}\n")
+    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
+    m["name"] = "short_jet_slow_motors"
+    m["sitl"]["airframe"] = str(airframe)
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump(m))
+    proc, out = fly(tmp_path, path, "--no-plots")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    r = report(out)
+    assert r["map"]["lag_compensation"] == "invert"
+    assert r["map"]["lookahead_s"] > 0.11 + 0.02                 # the identified lag is adopted
+    assert r["map"]["response_smoothing_m"] == pytest.approx(math.sqrt(math.log(2.0)) * 1.0 * 0.11)
+    assert "the design vehicle's 0.110 s response" in " ".join(proc.stdout.split())  # a narrow terminal wraps
+
+
 def test_a_route_south_and_west_of_the_origin_spawns_there(tmp_path):
     """A with negative north and east: the spawn handed to the SITL starts with a minus sign."""
     m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
