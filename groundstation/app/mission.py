@@ -197,8 +197,8 @@ class MapSpec:
     delay_compensation: bool = True
     # low-pass the record along the path to the vehicle's response at the return's speed (a
     # Gaussian of sigma sqrt(ln 2) v_return tau, dmap.response_smoothing_sigma_m; docs/control.md
-    # "Smoothing the record to the vehicle's response") where the lag compensation is the shift;
-    # false feeds it as recorded
+    # "Smoothing the record to the vehicle's response"), tau the vehicle's lag where the lag
+    # compensation is the shift and the design's where it is the inverse; false feeds it as recorded
     response_smoothing: bool = True
     # with --map, feed forward what the feedback still did on the earlier trips' returns, shrunk
     # to the part that repeats (method.learning; docs/control.md "Learning the return over trips")
