@@ -13,9 +13,14 @@ wrong vehicle model"). PX4 estimates the same factor in flight for the same reas
 vehicle at A for ``settle_s``): the collective thrust that held the vehicle there, against the
 model's ``m g``,
 
-    kappa = mean(T cos(tilt)) / (m (g - a_z)),      a_z = the vehicle's mean vertical acceleration (NED)
+    kappa = integral(T cos(tilt) dt) / (m (g t_w - dv_down))
 
-over the hover's last :data:`WINDOW_S`. ``kappa`` below 1: the vehicle needs less thrust than the
+over the hover's last :data:`WINDOW_S` (``t_w`` the time its ticks span, ``dv_down`` the change of
+the vehicle's downward velocity between its first and last tick): the vertical momentum balance
+of the window, the thrust held from one tick to the next. It holds whatever the vehicle does in
+the window, so a hover that has not settled, or ticks lost on the link, bias nothing; averaging
+only the slow ticks did (over 50 ± 20 ms with 20 % loss, a take-off still swinging by ±5 cm kept
+42 of its 71 ticks and measured 1.062 for a vehicle the balance puts at 0.993). ``kappa`` below 1: the vehicle needs less thrust than the
 model says (it is lighter, or its motors stronger). The flight then sends ``kappa T`` for every
 thrust ``T`` the controller asks, so the vehicle accelerates as the model expects; the estimate
 and the map stay in the model's units.
@@ -32,7 +37,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-__all__ = ["HoverThrustScale", "WINDOW_S", "ADOPT_MARGIN", "MAX_SPEED_M_S", "SCALE_RANGE"]
+__all__ = ["HoverThrustScale", "WINDOW_S", "ADOPT_MARGIN", "MIN_TICKS", "SCALE_RANGE"]
 
 WINDOW_S = 2.0
 """The hover's last seconds the scale is measured over, s: the settle at A is 3 s (reference
@@ -43,8 +48,8 @@ ADOPT_MARGIN = 0.03
 the weight at the take-off point (4.5 mN on the paper's 154 g vehicle, about a quarter of the jet's
 peak) is not taken for a wrong vehicle. windback's SITL with its own vehicle measures 0.998-1.002."""
 
-MAX_SPEED_M_S = 0.2
-"""Ticks of the window where the vehicle moves faster than this are not a hover and not used, m/s."""
+MIN_TICKS = 10
+"""Fewer ticks than this in the window measure nothing (0.2 s at 50 Hz)."""
 
 SCALE_RANGE = (0.5, 2.0)
 """A scale outside this range is no hover of the vehicle the mission describes (its mass or thrust
@@ -59,33 +64,37 @@ class HoverThrustScale:
             raise ValueError(f"HoverThrustScale(): mass_kg must be > 0, got {mass_kg}")
         self.mass_kg = float(mass_kg)
         self.gravity_m_s2 = float(gravity_m_s2)
-        self._thrust: list[float] = []
-        self._first: tuple[float, float] | None = None  # (t_s, v_down) of the first tick used
-        self._last: tuple[float, float] | None = None
+        self.ticks = 0
+        self._impulse_n_s = 0.0   # integral of T cos(tilt) dt over the ticks so far
+        self._span_s = 0.0
+        self._first_v_down: float | None = None
+        self._prev: tuple[float, float, float] | None = None  # (t_s, T cos(tilt), v_down) of the last tick
         self.measured: float | None = None
         self.adopted = False
         self.reason = "not measured"
 
     def add(self, t_s: float, thrust_n: float, q_wxyz: Sequence[float], vel_ned_m_s: Sequence[float]) -> None:
-        """One hover tick: the collective thrust acting on the vehicle (the motor model's), its
-        attitude and its velocity."""
-        if math.hypot(*(float(v) for v in vel_ned_m_s)) > MAX_SPEED_M_S:
-            return
+        """One tick of the hover window: the collective thrust acting on the vehicle (the motor
+        model's), its attitude and its velocity."""
         w, x, y, z = (float(c) for c in q_wxyz)
         cos_tilt = 1.0 - 2.0 * (x * x + y * y)  # R_ned_frd[2][2]: body z against the vertical
-        self._thrust.append(float(thrust_n) * cos_tilt)
-        point = (float(t_s), float(vel_ned_m_s[2]))
-        if self._first is None:
-            self._first = point
-        self._last = point
+        t, lift, v_down = float(t_s), float(thrust_n) * cos_tilt, float(vel_ned_m_s[2])
+        if self._prev is None:
+            self._first_v_down = v_down
+        elif t > self._prev[0]:
+            dt = t - self._prev[0]
+            self._impulse_n_s += self._prev[1] * dt   # the thrust sent at a tick acts until the next
+            self._span_s += dt
+        self._prev = (t, lift, v_down)
+        self.ticks += 1
 
     def finish(self) -> float:
         """Compute the scale from the ticks collected; returns the scale to apply (1 unless adopted)."""
-        if len(self._thrust) < 10 or self._first is None or self._last is None or self._last[0] <= self._first[0]:
-            self.reason = f"not measured: {len(self._thrust)} hover ticks"
+        if self.ticks < MIN_TICKS or self._span_s <= 0.0:
+            self.reason = f"not measured: {self.ticks} hover ticks"
             return 1.0
-        a_down = (self._last[1] - self._first[1]) / (self._last[0] - self._first[0])
-        kappa = sum(self._thrust) / len(self._thrust) / (self.mass_kg * (self.gravity_m_s2 - a_down))
+        dv_down = self._prev[2] - self._first_v_down
+        kappa = self._impulse_n_s / (self.mass_kg * (self.gravity_m_s2 * self._span_s - dv_down))
         self.measured = kappa
         if not SCALE_RANGE[0] <= kappa <= SCALE_RANGE[1]:
             self.reason = (f"measured {kappa:.3f}, outside {SCALE_RANGE[0]:g}..{SCALE_RANGE[1]:g}: not the vehicle "
@@ -103,4 +112,4 @@ class HoverThrustScale:
 
     def as_dict(self) -> dict:
         return {"measured": self.measured, "applied": self.scale, "adopted": self.adopted,
-                "hover_ticks": len(self._thrust), "reason": self.reason}
+                "hover_ticks": self.ticks, "reason": self.reason}

@@ -45,11 +45,29 @@ def test_the_tilt_and_a_vertical_acceleration_are_accounted_for():
     assert c.finish() == pytest.approx(1.1, rel=1e-6)
 
 
-def test_moving_ticks_are_not_a_hover_and_too_few_ticks_measure_nothing():
+def test_too_few_ticks_measure_nothing():
     s = HoverThrustScale(1.0, G)
-    hover(s, 2.0 * G, vel=(0.5, 0.0, 0.0))  # not hovering: ignored
     hover(s, 1.2 * G, ticks=5)
     assert s.finish() == 1.0 and s.measured is None and "5 hover ticks" in s.reason
+
+
+def test_a_swinging_hover_with_lost_ticks_is_measured_by_its_momentum_balance():
+    """A take-off that has not settled: the thrust swings by 30 % at 1.2 Hz, the vehicle bobs up
+    and down and drifts sideways at 0.4 m/s, and one tick in five is lost on the link (the vehicle
+    holds the last thrust until the next). The vehicle is 10 % lighter than the mission says, so it
+    hovers on 0.909 of the model's thrust: the balance of the window finds that, where an average
+    of the slow ticks' thrust would depend on which ticks were slow."""
+    model_mass, true_mass, dt = 0.1694, 0.154, 0.02
+    s = HoverThrustScale(model_mass, G)
+    v_down, thrust = 0.0, true_mass * G
+    for k in range(int(WINDOW_S / dt)):
+        t = k * dt
+        if k % 5 != 3:                                   # this tick arrived: a new thrust is sent
+            thrust = true_mass * G * (1.0 + 0.3 * math.sin(2.0 * math.pi * 1.2 * t))
+            s.add(t, thrust, LEVEL, (0.4, 0.0, v_down))
+        v_down += (G - thrust / true_mass) * dt          # the vehicle's own response over the tick
+    assert s.finish() == pytest.approx(true_mass / model_mass, rel=1e-9)
+    assert s.adopted and s.ticks == 80
 
 
 def test_a_scale_far_outside_any_plausible_vehicle_is_not_applied():
