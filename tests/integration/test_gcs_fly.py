@@ -235,27 +235,6 @@ def test_a_return_too_fast_for_its_route_smooths_the_record_for_the_speed_it_rea
     assert "at the 1 m/s the return reaches" in proc.stdout
 
 
-def test_a_slow_vehicles_inverted_record_is_smoothed_to_the_design_vehicles_response(tmp_path):
-    """A vehicle whose motors lag 40 ms instead of 20 identifies a thrust-direction lag well above
-    the design's 0.11 s, so the return inverts the record (lag_compensation auto) and leads its
-    feedback back to the design's response: the record is then smoothed for the design's 0.11 s
-    at the return's 1 m/s, not for the vehicle's own (slower) lag."""
-    airframe = tmp_path / "slow_motors.yaml"
-    airframe.write_text("motor_time_constant_s: {value: 0.04, unit: s, source: a slower motor for the test}\n")
-    m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
-    m["name"] = "short_jet_slow_motors"
-    m["sitl"]["airframe"] = str(airframe)
-    path = tmp_path / "slow.yaml"
-    path.write_text(yaml.safe_dump(m))
-    proc, out = fly(tmp_path, path, "--no-plots")
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    r = report(out)
-    assert r["map"]["lag_compensation"] == "invert"
-    assert r["map"]["lookahead_s"] > 0.11 + 0.02                 # the identified lag is adopted
-    assert r["map"]["response_smoothing_m"] == pytest.approx(math.sqrt(math.log(2.0)) * 1.0 * 0.11)
-    assert "the design vehicle's 0.110 s response" in " ".join(proc.stdout.split())  # a narrow terminal wraps
-
-
 def test_a_route_south_and_west_of_the_origin_spawns_there(tmp_path):
     """A with negative north and east: the spawn handed to the SITL starts with a minus sign."""
     m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
@@ -356,7 +335,10 @@ def test_a_slower_airframe_is_flown_identified_and_led(tmp_path):
     """sitl.airframe reaches windback's own SITL too: with a 40 ms motor (twice the packaged
     one) the identified response lag is that vehicle's, about 0.21 s against the packaged 0.11 s
     (docs/control.md "The vehicle's response lag"), and the position loop leads the slower
-    response back to the design's (docs/control.md "Feedback lead")."""
+    response back to the design's (docs/control.md "Feedback lead"). Its return then inverts the
+    record (lag_compensation auto) and smooths it for the design's 0.11 s at the return's 1 m/s,
+    not for the vehicle's own slower lag (docs/control.md "Smoothing the record to the vehicle's
+    response")."""
     params = tmp_path / "motor40.yaml"
     params.write_text("motor_time_constant_s:\n  value: 0.04\n  unit: s\n  source: test\n")
     m = yaml.safe_load((MISSIONS / "short_jet.yaml").read_text())
@@ -370,6 +352,8 @@ def test_a_slower_airframe_is_flown_identified_and_led(tmp_path):
     assert lag["identified_lag_s"] > 0.17, lag
     tau, tau0 = lag["feedback_lead_tau_s"]
     assert tau > tau0 and "identified" in lag["feedback_lead_source"]
+    assert report(out)["map"]["response_smoothing_m"] == pytest.approx(math.sqrt(math.log(2.0)) * 1.0 * 0.11)
+    assert "the design vehicle's 0.110 s response" in " ".join(proc.stdout.split())  # a narrow terminal wraps
     assert lag["lag_compensation"] == "invert"   # "auto": the identified, adopted lag is inverted
     assert report(out)["map"]["lag_compensation"] == "invert"   # what was flown, not the mission's "auto"
     assert "airframe" in proc.stdout and "motor40.yaml" in proc.stdout   # (the line may wrap)
